@@ -44,6 +44,11 @@ class Controller:
         Measurements fed to the controller and the commands it produces, in ``sys`` order.
     figures : dict
         Design figures with units in their keys (``"crossover_hz"``, ``"gamma"``...).
+    adaptation : dict or None
+        For adaptive feedforward designs: the JSON-able set-up the runtime needs to keep
+        adapting on line (kind, step sizes, filters, initial weights, limits); ``sys`` is
+        then the frozen (fixed-weight) filter.  Written to the controller file's
+        ``adaptation`` section; None for fixed controllers.
     """
 
     sys: control.StateSpace
@@ -52,6 +57,7 @@ class Controller:
     inputs: tuple[Signal, ...]
     outputs: tuple[Signal, ...]
     figures: dict[str, Any] = field(default_factory=dict)
+    adaptation: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.sys, control.StateSpace):

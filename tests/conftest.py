@@ -45,3 +45,24 @@ def kane(rig):
 @pytest.fixture(scope="module")
 def newton(rig):
     return rig.derive("newton")
+
+
+@pytest.fixture
+def run_notebook(tmp_path, monkeypatch):
+    """Execute a percent-format notebook in ``notebooks/`` as a script; returns its output dir.
+
+    ``run_notebook("feaf.py")`` runs with AVIS_NOTEBOOK_OUT = a fresh tmp dir and the Agg
+    backend and returns that directory (the notebook writes its figures there).
+    """
+    import runpy
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "notebooks"
+
+    def run(name: str) -> Path:
+        monkeypatch.setenv("AVIS_NOTEBOOK_OUT", str(tmp_path))
+        monkeypatch.setenv("MPLBACKEND", "Agg")
+        runpy.run_path(str(root / name), run_name="__main__")
+        return tmp_path
+
+    return run
