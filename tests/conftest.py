@@ -60,9 +60,14 @@ def run_notebook(tmp_path, monkeypatch):
     root = Path(__file__).resolve().parents[1] / "notebooks"
 
     def run(name: str) -> Path:
+        import matplotlib.pyplot as plt
+
         monkeypatch.setenv("AVIS_NOTEBOOK_OUT", str(tmp_path))
         monkeypatch.setenv("MPLBACKEND", "Agg")
-        runpy.run_path(str(root / name), run_name="__main__")
+        try:
+            runpy.run_path(str(root / name), run_name="__main__")
+        finally:
+            plt.close("all")
         return tmp_path
 
     return run

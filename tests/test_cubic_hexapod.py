@@ -1,6 +1,5 @@
 """Rig ``cubic-hexapod`` (seed 004): geometry, the two derivations, designs, notebook."""
 
-import runpy
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +9,6 @@ import sympy as sp
 from avis_design import hexapod, rigs
 from avis_design.mechanics.model import assert_symbolically_equal
 
-NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "cubic_hexapod.py"
 L0 = 0.4064
 
 
@@ -197,19 +195,3 @@ def test_skyhook_exports(rig, tmp_path):
     res = designs.design(rig, "skyhook")
     paths = export.write(res.controller, tmp_path, fs_hz=2000.0, basename="cubic_skyhook")
     assert paths and all(Path(p).exists() for p in (paths.values() if isinstance(paths, dict) else paths))
-
-
-# -- notebook -------------------------------------------------------------------------------------
-def test_notebook_executes(tmp_path, monkeypatch):
-    monkeypatch.setenv("AVIS_NOTEBOOK_OUT", str(tmp_path))
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    runpy.run_path(str(NOTEBOOK), run_name="__main__")
-    for name in ("geometry.png", "frf.png", "fxlms.png"):
-        assert (tmp_path / name).stat().st_size > 10_000
-
-
-def test_notebook_is_percent_format():
-    jupytext = pytest.importorskip("jupytext")
-    nb = jupytext.read(NOTEBOOK)
-    kinds = [c.cell_type for c in nb.cells]
-    assert kinds.count("markdown") >= 4 and kinds.count("code") >= 4

@@ -1,8 +1,6 @@
 """Static (seed 002 eq. 67) and modal (seed 001) decoupling, PID per axis, double loop."""
 
 import math
-import runpy
-from pathlib import Path
 
 import control
 import numpy as np
@@ -14,7 +12,6 @@ from avis_design.controllers import decoupling as dc
 from avis_design.margins import classical_margins
 from avis_design.mechanics.model import MechanicalModel
 
-NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "pid_design.py"
 
 M = np.diag([2.0, 1.0])
 K = np.array([[300.0, -100.0], [-100.0, 200.0]])
@@ -130,15 +127,4 @@ def test_modal_velocity_feedback_on_tcn25():
     assert ps.stable and np.min(ps.damping) == pytest.approx(zeta, abs=0.05)  # residual coupling ~5 %
 
 
-def test_pid_notebook_executes(tmp_path, monkeypatch):
-    monkeypatch.setenv("AVIS_NOTEBOOK_OUT", str(tmp_path))
-    runpy.run_path(str(NOTEBOOK), run_name="__main__")
-    assert (tmp_path / "pid_transmissibility.png").stat().st_size > 10_000
-    assert (tmp_path / "relay_cascade.png").stat().st_size > 10_000
 
-
-def test_notebook_is_percent_format():
-    jupytext = pytest.importorskip("jupytext")
-    nb = jupytext.read(NOTEBOOK)
-    kinds = [c.cell_type for c in nb.cells]
-    assert kinds.count("markdown") >= 3 and kinds.count("code") >= 4

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import runpy
-from pathlib import Path
 
 import control
 import numpy as np
@@ -16,7 +14,6 @@ from avis_design.rigs import RigError
 from avis_design.synthesis.hinfinity import SynthesisError
 from derivations import iss_rack
 
-NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "iss_rack.py"
 
 
 RIG = "iss-rack"  # conftest gives the rig, kane and newton fixtures
@@ -277,15 +274,4 @@ def test_designs_registered_and_exported(hinf, pid, kane, tmp_path):
 
 
 # ----------------------------------------------------------------------- notebook
-def test_notebook_executes(tmp_path, monkeypatch, kane, newton):
-    monkeypatch.setenv("AVIS_NOTEBOOK_OUT", str(tmp_path))
-    runpy.run_path(str(NOTEBOOK), run_name="__main__")
-    for name in ("modes.png", "frf.png", "steps.png"):
-        assert (tmp_path / name).stat().st_size > 10_000, name
 
-
-def test_notebook_is_percent_format():
-    jupytext = pytest.importorskip("jupytext")
-    nb = jupytext.read(NOTEBOOK)
-    kinds = [c.cell_type for c in nb.cells]
-    assert kinds.count("markdown") >= 5 and kinds.count("code") >= 6

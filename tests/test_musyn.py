@@ -1,7 +1,5 @@
 """D-K iteration (musyn) on the S&P distillation example, driver logic, tcn25 design, notebook."""
 
-import runpy
-from pathlib import Path
 
 import control
 import numpy as np
@@ -178,15 +176,7 @@ def test_tcn25_mu_registered_and_cheap_variant(tcn25_rig):
 
 
 # ---------------------------------------------------------------------------- notebook
-NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "mu_design.py"
 
-
-def test_notebook_executes(tmp_path, monkeypatch):
-    monkeypatch.setenv("AVIS_NOTEBOOK_OUT", str(tmp_path))
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    runpy.run_path(str(NOTEBOOK), run_name="__main__")
-    assert (tmp_path / "ucover.png").stat().st_size > 10_000
-    assert (tmp_path / "musyn.png").stat().st_size > 10_000
 
 
 def test_musyn_with_a_repeated_scalar_block():

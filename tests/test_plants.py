@@ -1,7 +1,5 @@
 """Generalized plants from rig state spaces: structure, values, and the errors."""
 
-import runpy
-from pathlib import Path
 
 import control
 import numpy as np
@@ -10,7 +8,6 @@ import pytest
 from avis_design.synthesis import WeightError, hinfsyn, makeweight
 from avis_design.synthesis.plants import RankError, SignalNameError, avis_plant, generalized_plant
 
-NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "hinf_design.py"
 
 
 def _mass_spring():
@@ -105,14 +102,4 @@ def test_avis_plant_on_stage_on_avis(stage_kane):
                    floor_weight=1.0, force_weight={"F_x": 1.0}, noise_weight=0.1)
 
 
-def test_hinf_notebook_executes(tmp_path, monkeypatch):
-    monkeypatch.setenv("AVIS_NOTEBOOK_OUT", str(tmp_path))
-    runpy.run_path(str(NOTEBOOK), run_name="__main__")
-    assert (tmp_path / "hinf_transmissibility.png").stat().st_size > 10_000
 
-
-def test_notebook_is_percent_format():
-    jupytext = pytest.importorskip("jupytext")
-    nb = jupytext.read(NOTEBOOK)
-    kinds = [c.cell_type for c in nb.cells]
-    assert kinds.count("markdown") >= 3 and kinds.count("code") >= 4

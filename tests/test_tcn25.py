@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from avis_design import rigs
 from avis_design.mechanics.model import assert_symbolically_equal
 from derivations import tcn25 as d
 
