@@ -87,6 +87,33 @@ def rigs_cmd() -> None:
         click.echo(f"{rig.id:20s} {rig.title}")
 
 
+@main.command("designs")
+@click.argument("rig", required=False)
+@_handle_errors
+def designs_cmd(rig: str | None) -> None:
+    """List the ready designs (of RIG, or of every rig) with their options and defaults."""
+    import inspect
+
+    from avis_design import designs
+
+    table = designs.available()
+    if rig is not None:
+        from avis_design import rigs
+
+        rig = rigs.load(rig).id
+        table = {rig: designs.available(rig)}
+    for rig_id, kinds in table.items():
+        click.echo(rig_id)
+        for kind in kinds:
+            fn = designs.design_function(rig_id, kind)
+            doc = (inspect.getdoc(fn) or "").split("\n")[0]
+            click.echo(f"  {kind:14s} {doc}")
+            params = list(inspect.signature(fn).parameters.values())[1:]
+            opts = [f"{p.name}={p.default!r}" for p in params if p.default is not p.empty and p.name != "model"]
+            if opts:
+                click.echo(f"  {'':14s} options: {', '.join(opts)}")
+
+
 @main.command()
 @click.argument("rig")
 @click.option("--method", type=click.Choice(["kane", "newton"]), default="kane", show_default=True)
@@ -172,22 +199,48 @@ def _write_design(result, out: Path, fs: float, method: str, force: bool, extra:
     return paths
 
 
+def _build_design(r, kind: str, fs: float | None, options) -> tuple:
+    """Design KIND for rig R with the CLI's options; returns (result, sample rate in Hz).
+
+    The rate: ``--fs`` if given (and passed on to designs that take ``fs_hz``), else the
+    design's own rate (its ``fs_hz`` default), else its ``min_sample_rate_hz`` figure, else
+    10 kHz.
+    """
+    from avis_design import designs
+
+    opts = designs.parse_options(r.id, kind, options)
+    own = designs.sample_rate_hz(r.id, kind, opts)
+    if fs is not None and own is not None:
+        if "fs_hz" in opts and float(opts["fs_hz"]) != fs:
+            raise ValueError(f"--fs {fs:g} and --option fs_hz={opts['fs_hz']} disagree; give one")
+        opts["fs_hz"] = fs
+    with _progress(f"designing {kind} for {r.id}"):
+        result = designs.design(r, kind, **opts)
+    if fs is None:
+        fs = own or float(result.figures.get("min_sample_rate_hz", designs.DEFAULT_SAMPLE_RATE_HZ))
+    return result, fs
+
+
+_FS_HELP = "Sample rate of the export [Hz]; default: the design's own rate, else 10 kHz."
+_OPTION_HELP = "Design option NAME=VALUE (repeatable), e.g. -O zeta=0.4; see `avis-design designs`."
+
+
 @main.command()
 @click.argument("rig")
 @click.option("--controller", "kind", required=True, help="Design to build (skyhook, pid, ...).")
-@click.option("--fs", "fs", type=float, default=10_000.0, show_default=True, help="Sample rate of the export [Hz].")
+@click.option("--fs", "fs", type=float, default=None, help=_FS_HELP)
+@click.option("-O", "--option", "options", multiple=True, metavar="NAME=VALUE", help=_OPTION_HELP)
 @click.option("--method", type=click.Choice(["tustin", "zoh", "matched"]), default="tustin", show_default=True)
 @click.option("--delay", type=int, default=1, show_default=True, help="Computation delay [samples] of the sampled-data check.")
 @click.option("-o", "--out", "out", type=click.Path(path_type=Path), required=True, help="Output directory.")
 @click.option("--force", is_flag=True, help="Overwrite existing files.")
 @_handle_errors
-def design(rig: str, kind: str, fs: float, method: str, delay: int, out: Path, force: bool) -> None:
+def design(rig: str, kind: str, fs: float | None, options, method: str, delay: int, out: Path, force: bool) -> None:
     """Design a controller for RIG, check it in closed loop and export it to OUT."""
-    from avis_design import designs, rigs
+    from avis_design import rigs
 
     r = rigs.load(rig)
-    with _progress(f"designing {kind} for {r.id}"):
-        result = designs.design(r, kind)
+    result, fs = _build_design(r, kind, fs, options)
     click.echo(result.report())
     if not result.closed_loop.stable:
         raise VerdictError(f"{kind} design for {r.id} is unstable in closed loop; nothing written")
@@ -203,7 +256,8 @@ def design(rig: str, kind: str, fs: float, method: str, delay: int, out: Path, f
 @main.command()
 @click.argument("rig")
 @click.option("--controller", "kind", required=True, help="Design to export (see `design`).")
-@click.option("--fs", "fs", type=float, required=True, help="Sample rate [Hz].")
+@click.option("--fs", "fs", type=float, default=None, help=_FS_HELP)
+@click.option("-O", "--option", "options", multiple=True, metavar="NAME=VALUE", help=_OPTION_HELP)
 @click.option("--method", type=click.Choice(["tustin", "zoh", "matched"]), default="tustin", show_default=True)
 @click.option("--prewarp", "prewarp_hz", type=float, default=None, help="Tustin pre-warp frequency [Hz].")
 @click.option("--realization", type=click.Choice(["ss", "sos"]), default="ss", show_default=True)
@@ -214,14 +268,13 @@ def design(rig: str, kind: str, fs: float, method: str, delay: int, out: Path, f
 @click.option("-o", "--out", "out", type=click.Path(path_type=Path), required=True)
 @click.option("--force", is_flag=True, help="Overwrite existing files.")
 @_handle_errors
-def export(rig, kind, fs, method, prewarp_hz, realization, formats, allow_unstable, delay, out, force) -> None:
+def export(rig, kind, fs, options, method, prewarp_hz, realization, formats, allow_unstable, delay, out, force) -> None:
     """Design KIND for RIG and export it with full control over the file formats."""
-    from avis_design import designs, rigs
     from avis_design import export as exporter
+    from avis_design import rigs
 
     r = rigs.load(rig)
-    with _progress(f"designing {kind} for {r.id}"):
-        result = designs.design(r, kind)
+    result, fs = _build_design(r, kind, fs, options)
     fmts = tuple(x.strip() for x in formats.split(",") if x.strip())
     _sampled_data(r.id, result, fs, method, delay, allow_unstable)
     out.mkdir(parents=True, exist_ok=True)

@@ -127,3 +127,41 @@ def test_design_refused_when_the_sampled_data_loop_is_unstable(run, tmp_path):
     assert not (tmp_path / "o" / "two-path_path-damping.json").exists()
     ok = run("design", "two-path", "--controller", "path-damping", "--fs", "20000", "-o", str(tmp_path / "o"))
     assert ok.exit_code == 0, ok.output
+
+
+def test_designs_lists_kinds_and_options(run):
+    res = run("designs", "stage-on-avis")
+    assert res.exit_code == 0, res.output
+    assert "skyhook" in res.output and "zeta=1.0" in res.output and "fs_hz=5000.0" in res.output
+    assert "cubic-hexapod" not in res.output
+    everything = run("designs")
+    assert "cubic-hexapod" in everything.output and "tcn25" in everything.output
+
+
+def test_design_option_reaches_the_design(run, tmp_path):
+    from avis_design import runtime
+
+    res = run("design", "stage-on-avis", "--controller", "skyhook", "-O", "zeta=0.5", "-o", str(tmp_path))
+    assert res.exit_code == 0, res.output
+    assert "zeta" in res.output and "0.5" in res.output
+    # no --fs: a continuous design without a rate of its own is exported at 10 kHz
+    assert runtime.load(tmp_path / "stage-on-avis_skyhook.json").fs_hz == pytest.approx(10_000.0)
+
+
+@pytest.mark.parametrize("option,needle", [("zeta_typo=0.5", "no option 'zeta_typo'"), ("zeta", "expected NAME=VALUE")])
+def test_design_bad_option_is_refused(run, tmp_path, option, needle):
+    res = run("design", "stage-on-avis", "--controller", "skyhook", "-O", option, "-o", str(tmp_path))
+    assert res.exit_code == 2 and needle in res.output
+    assert not any(tmp_path.iterdir())
+
+
+def test_design_sample_rate_resolution():
+    from avis_design import designs
+
+    assert designs.sample_rate_hz("stage-on-avis", "feaf") == 5000.0  # its fs_hz default
+    assert designs.sample_rate_hz("stage-on-avis", "feaf", {"fs_hz": 2000}) == 2000.0
+    assert designs.sample_rate_hz("stage-on-avis", "skyhook") is None
+    assert designs.parse_options("stage-on-avis", "skyhook", ["zeta=0.4", "sensor=velocity"]) == {
+        "zeta": 0.4, "sensor": "velocity"}
+    with pytest.raises(ValueError, match="has no 'lqr' design"):
+        designs.sample_rate_hz("stage-on-avis", "lqr")
