@@ -174,6 +174,39 @@ def _crossover(f: np.ndarray, L: np.ndarray) -> tuple[float, float]:
     return fc, pm
 
 
+def mu_section(mu: dict, figs: "_Figures") -> str:
+    """HTML of the mu bounds (``{"f_hz", "upper", "lower"[, "what"]}``) of a design's analysis.
+
+    Robust performance holds on the grid if max upper < 1; the lower bound shows how tight the
+    certificate is (a perturbation with that mu exists).
+    """
+    plt = _plt()
+    f = np.asarray(mu["f_hz"], dtype=float)
+    up = np.asarray(mu["upper"], dtype=float)
+    lo = np.asarray(mu.get("lower", np.zeros_like(up)), dtype=float)
+    if not (f.shape == up.shape == lo.shape and f.ndim == 1 and f.size > 1):
+        raise ValueError(f"mu curve: f_hz, upper and lower must be 1-D of one length, got {f.shape}, {up.shape}, {lo.shape}")
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    ax.semilogx(f, up, label="upper bound")
+    if np.any(lo > 0):
+        ax.semilogx(f, lo, "--", label="lower bound")
+    ax.axhline(1.0, color="k", lw=0.6)
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("mu")
+    ax.set_title(mu.get("what", "structured singular value"), fontsize=9)
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=8)
+    _finish(fig)
+    k = int(np.argmax(up))
+    verdict = "holds" if up[k] < 1 else "is not shown"
+    rows = [("peak upper bound", up[k]), ("at [Hz]", f[k]), ("peak lower bound", float(lo.max()))]
+    return ('<section id="mu"><h2>mu bounds</h2>'
+            f'<p>robust performance {verdict} on the grid ({f.size} points, '
+            f'{f.min():.3g}-{f.max():.3g} Hz): peak upper bound {up[k]:.4g}.</p>'
+            + _table(["", ""], rows, [False, True], cls="mu") + figs.add(fig, "mu_bounds", "mu bounds")
+            + "</section>")
+
+
 def build_report(rig, controller: str | None = None, out_dir=".", *, fs_hz: float = 10_000.0,
                  method: str = "tustin", f_hz: np.ndarray | None = None, force: bool = False) -> dict:
     """Write the report; returns ``{"html": path, "figures": [...], "exports": {fmt: (path, sha256)},
@@ -338,6 +371,10 @@ def build_report(rig, controller: str | None = None, out_dir=".", *, fs_hz: floa
                           f"stability margin {ps.stability_margin:.4g} 1/s</p>"
                         + figs.add(fig, "bode_loops", "Bode plots per loop")
                         + f"<pre>{_esc(result.report())}</pre></section>")
+
+        mu = result.curves.get("mu")
+        if mu is not None:
+            sections.append(mu_section(mu, figs))
 
         # 6. time responses ----------------------------------------------------------
         t_end = 8.0 / fmin

@@ -150,3 +150,27 @@ def test_report_renders_in_headless_chromium(stage_report, tmp_path):
                    capture_output=True, text=True, timeout=120, check=True)
     assert shot.stat().st_size > 20_000
     assert shutil.which(str(CHROMIUM))
+
+
+def test_mu_design_report_shows_the_mu_bounds(tmp_path):
+    """tcn25 mu: the report's mu section carries the design's certified peak and its plot."""
+    from avis_design import designs
+
+    html_path = report.report_command("tcn25", "mu", tmp_path, echo=lambda s: None)
+    page = _Page()
+    page.feed(html_path.read_text(encoding="utf-8"))
+    assert "mu" in page.sections and page.sections.index("mu") == page.sections.index("bode") + 1
+    rows = dict((r[0], r[1]) for r in page.tables["mu"])
+    peak = float(rows["peak upper bound"])
+    mu_design = designs.design(rigs.load("tcn25"), "mu")
+    assert peak == pytest.approx(mu_design.figures["mu_robust_performance"], rel=1e-4)
+    assert 0 < float(rows["peak lower bound"]) <= peak * (1 + 1e-6)
+    assert (tmp_path / "figures" / "mu_bounds.png").stat().st_size > 5_000
+
+
+def test_mu_section_refuses_ragged_curves(tmp_path):
+    figs = report._Figures(tmp_path)
+    with pytest.raises(ValueError, match="one length"):
+        report.mu_section({"f_hz": [1.0, 2.0, 3.0], "upper": [0.5, 0.6]}, figs)
+    html = report.mu_section({"f_hz": [1.0, 10.0, 100.0], "upper": [0.5, 1.2, 0.3], "lower": [0.4, 1.1, 0.2]}, figs)
+    assert "is not shown" in html and "1.2" in html

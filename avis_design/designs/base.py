@@ -32,13 +32,20 @@ def register(rig_id: str, kind: str):
 
 @dataclass
 class DesignResult:
-    """A designed controller with its closed-loop check (done independently of the synthesis)."""
+    """A designed controller with its closed-loop check (done independently of the synthesis).
+
+    ``figures``: scalar design figures (units in the keys), printed in the report and written
+    to the controller file.  ``curves``: frequency-domain results too long for ``figures``,
+    for plots only, e.g. ``curves["mu"] = {"f_hz": ..., "upper": ..., "lower": ...}`` (the
+    structured singular value bounds of the robust-performance analysis).
+    """
 
     rig: str
     controller: Controller
     open_loop: PoleSummary
     closed_loop: PoleSummary
     figures: dict = field(default_factory=dict)
+    curves: dict = field(default_factory=dict)
 
     def report(self) -> str:
         lines = [f"design: {self.controller.kind} on {self.rig}",

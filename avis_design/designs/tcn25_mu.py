@@ -232,9 +232,10 @@ def tcn25_mu(rig, *, n_frf: int = 12, max_iter: int = 4, fit_order: int = 2, n_o
     Klog, mu_red = _reduce(res.K, P, 2, 2, blk, res.omega, float(res.history[res.best_iteration - 1].mu_peak),
                            reduce_order)
     CLr = lft_lower(P, Klog, 2, 2)
-    # certified upper bound of the exported (reduced) controller on the dense grid
-    mu_check = float(np.max(mussv(freqresp(CLr, res.omega_dense), blk, method=mu_method,
-                                  compute_lower=False).upper))
+    # certified upper bound of the exported (reduced) controller on the dense grid, and a lower
+    # bound (power iteration) so the report can show how tight it is
+    mu_dense = mussv(freqresp(CLr, res.omega_dense), blk, method=mu_method, n_starts=2, refine=False)
+    mu_check = float(np.max(mu_dense.upper))
 
     # --- physical controller: geophones sz* -> motors az*
     num = red.numeric()
@@ -288,4 +289,6 @@ def tcn25_mu(rig, *, n_frf: int = 12, max_iter: int = 4, fit_order: int = 2, n_o
         "n_frf": int(n_frf),
     }
     ctrl = Controller(Kp, "mu", rig.id, ctrl.inputs, ctrl.outputs, dict(figures))
-    return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), figures)
+    curves = {"mu": {"f_hz": res.omega_dense / (2 * np.pi), "upper": np.asarray(mu_dense.upper),
+                     "lower": np.asarray(mu_dense.lower), "what": "robust performance (reduced controller)"}}
+    return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), figures, curves)
