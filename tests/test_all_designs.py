@@ -16,7 +16,11 @@ def test_design_exports_and_verifies(rig_id, kind, tmp_path):
     rig = rigs.load(rig_id)
     result = designs.design(rig, kind)
     assert result.closed_loop.stable, result.report()
-    fs = max(10_000.0, float(result.figures.get("min_sample_rate_hz", 0.0)))
+    # the rate the CLI would use: the design's own (adaptive, discrete-time designs), else >= 10 kHz
+    own = designs.sample_rate_hz(rig_id, kind)
+    fs = own if own is not None else max(10_000.0, float(result.figures.get("min_sample_rate_hz", 0.0)))
+    if result.controller.is_discrete:
+        assert fs == pytest.approx(1.0 / result.controller.sys.dt)
     assert sampled_data_check(rig.derive(), [result.controller], fs).stable
     paths = export.write(result.controller, tmp_path, fs_hz=fs, formats=("json", "h"))
     report = verify(paths["json"])

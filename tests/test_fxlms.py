@@ -150,3 +150,103 @@ def test_bad_arguments():
         fxlms.simulate(plant, ctrl, np.zeros(10), np.zeros(10))
     with pytest.raises(ValueError, match="on_divergence"):
         fxlms.simulate(plant, fxlms.FxLMS(1, 1, 1), np.zeros(10), np.zeros(10), on_divergence="ignore")
+
+
+# -- state_dict / from_state_dict (the runtime loads filters from the controller file) ------------
+def _feed(ctrl, us, es):
+    """Run command/update on given u, e; returns commands (N, M) and eps (N, K)."""
+    a, eps = [], []
+    for u, e in zip(us, es):
+        a.append(ctrl.command(u))
+        eps.append(ctrl.update(e))
+    return np.array(a), np.array(eps)
+
+
+def _random_filter(n_h=0, seed=11):
+    rng = np.random.default_rng(4)
+    ctrl = fxlms.FxLMS(2, 3, 2, n_w=5, n_v=7, mu_w=0.05, mu_v=0.02, aux_std=0.3, seed=seed, leak=1e-4,
+                       n_h=n_h, mu_h=0.1)
+    ctrl.W[:] = rng.standard_normal(ctrl.W.shape)
+    ctrl.V[:] = rng.standard_normal(ctrl.V.shape)
+    ctrl.H[:] = rng.standard_normal(ctrl.H.shape)
+    return ctrl
+
+
+@pytest.mark.parametrize("n_h", [0, 4])
+def test_state_dict_round_trip_is_bit_identical(n_h):
+    """Restored (through JSON) at zero history, the copy produces bit-identical commands, eps and weights."""
+    import json
+
+    orig = _random_filter(n_h)
+    d = json.loads(json.dumps(orig.state_dict()))
+    expected = {"n_ref", "n_act", "n_err", "n_w", "n_v", "mu_w", "mu_v", "aux_std", "normalized", "remove_aux",
+                "seed", "leak", "n_h", "mu_h", "eps", "W", "V", "H", "adapting", "identifying"}
+    assert set(d) == expected
+    assert np.array(d["W"]).shape == (3, 2, 5) and np.array(d["V"]).shape == (2, 3, 7)
+    copy = fxlms.FxLMS.from_state_dict(d)
+    assert np.array_equal(copy.W, orig.W) and np.array_equal(copy.V, orig.V) and np.array_equal(copy.H, orig.H)
+    rng = np.random.default_rng(9)
+    us, es = rng.standard_normal((300, 2)), rng.standard_normal((300, 2))
+    a0, eps0 = _feed(orig, us, es)
+    a1, eps1 = _feed(copy, us, es)
+    assert np.array_equal(a0, a1) and np.array_equal(eps0, eps1)  # same seed -> same aux noise
+    assert np.array_equal(copy.W, orig.W) and np.array_equal(copy.V, orig.V)
+    assert not np.array_equal(copy.W, np.array(d["W"]))  # it did adapt (the comparison is not vacuous)
+    # the restored W/V are the live arrays (the _W2/_V2 views), not detached copies
+    assert np.shares_memory(copy._W2, copy.W) and np.shares_memory(copy._V2, copy.V)
+
+
+def test_state_dict_flags_seed_and_extra_keys():
+    orig = _random_filter()
+    orig.adapting, orig.identifying = False, True
+    d = orig.state_dict()
+    copy = fxlms.FxLMS.from_state_dict({**d, "kind": "fxlms", "fs_hz": 2000.0})
+    assert copy.adapting is False and copy.identifying is True
+    w0 = copy.W.copy()
+    _feed(copy, np.ones((50, 2)), np.ones((50, 2)))
+    assert np.array_equal(copy.W, w0) and not np.array_equal(copy.V, orig.V)  # W frozen, V identified
+    # a different seed gives different aux noise, the same seed the same
+    a_same = _feed(fxlms.FxLMS.from_state_dict(d), np.zeros((20, 2)), np.zeros((20, 2)))[0]
+    a_ref = _feed(fxlms.FxLMS.from_state_dict(d), np.zeros((20, 2)), np.zeros((20, 2)))[0]
+    a_other = _feed(fxlms.FxLMS.from_state_dict({**d, "seed": 12}), np.zeros((20, 2)), np.zeros((20, 2)))[0]
+    assert np.array_equal(a_same, a_ref) and not np.allclose(a_same, a_other)
+    assert fxlms.FxLMS.from_state_dict({**d, "seed": None}).seed is None
+    with pytest.raises(ValueError, match="unknown key.*fs_hz"):
+        fxlms.FxLMS.from_state_dict({**d, "fs_hz": 2000.0}, strict=True)
+
+
+@pytest.mark.parametrize("change, match", [
+    (lambda d: d.pop("V"), r"missing key\(s\) \['V'\]"),
+    (lambda d: d.pop("mu_w"), "missing.*mu_w"),
+    (lambda d: d.update(W=np.zeros((3, 2, 4)).tolist()), r"'W' has shape \(3, 2, 4\), expected \(3, 2, 5\)"),
+    (lambda d: d.update(V=[[1.0, "x"]]), "'V' is not a numeric array"),
+    (lambda d: d.update(W=np.full((3, 2, 5), np.nan).tolist()), "'W' has non-finite"),
+    (lambda d: d.update(n_w=5.0), "'n_w' must be an int"),
+    (lambda d: d.update(n_act=True), "'n_act' must be an int"),
+    (lambda d: d.update(mu_v="0.1"), "'mu_v' must be a finite number"),
+    (lambda d: d.update(normalized=1), "'normalized' must be a bool"),
+    (lambda d: d.update(seed=1.5), "'seed' must be an int or None"),
+    (lambda d: d.update(n_v=0), "n_v must be >= 1"),
+    (lambda d: d.update(kind="feaf"), "'kind' is 'feaf'"),
+])
+def test_from_state_dict_rejects_bad_state(change, match):
+    d = _random_filter().state_dict()
+    change(d)
+    with pytest.raises(ValueError, match=match):
+        fxlms.FxLMS.from_state_dict(d)
+    with pytest.raises(ValueError, match="expected a dict"):
+        fxlms.FxLMS.from_state_dict([1, 2])
+
+
+def test_simulate_tracks_the_model_and_the_true_path(rig):
+    """track_hz records V(e^jw) and the active plant's P2 every track_every samples (P2 switches at the step)."""
+    sc = designs.fxlms_scenario(rig, channels=(0,), duration_s=2.0, control_on_s=1.0, mass_step=0.2, step_s=1.0)
+    res = designs.run_fxlms(sc, track_hz=TONE, track_every=250)
+    assert res.track_k.tolist() == list(range(249, 4000, 250))
+    assert res.track_V.shape == res.track_P.shape == (16, 1, 1)
+    np.testing.assert_allclose(res.track_V[-1], res.controller.model_response(TONE, sc.fs))
+    P0, P1 = (sc.plants[i][1].frequency_response(TONE) for i in (0, 1))
+    assert np.allclose(res.track_P[:8], P0) and np.allclose(res.track_P[8:], P1) and not np.allclose(P0, P1)
+    assert designs.run_fxlms(sc).track_V is None
+    with pytest.raises(ValueError, match="track_hz"):
+        designs.run_fxlms(sc, track_hz=5000.0)

@@ -47,6 +47,14 @@ or stops adapting and flags the result (``"stop"``) when the error power (expone
 average) exceeds ``divergence_factor`` times its uncontrolled level (the first
 ``baseline_samples``) or any weight is not finite -- never NaNs in the output.
 
+Persistence: :meth:`FxLMS.state_dict` / :meth:`FxLMS.from_state_dict` (JSON-able weights and
+settings, no tap histories; the runtime restores a filter from the controller file's
+``adaptation`` entry); ``command(u, probe=False)`` is the frozen FIR output (no aux noise),
+for running a restored filter without identification.
+
+Library use: numpy for the arrays and the RNG, scipy.signal.cont2discrete for the ZOH
+discretisation; the filters, the update laws, the simulation loop and the lock-in are our code.
+
 Timing: every quantity of one sample is one numpy matrix operation over all channels
 and taps (no Python loop over taps or channels); the loop over samples is inherent
 (each update depends on the previous one).  ``benchmarks/adaptive.py`` measures it
@@ -126,13 +134,17 @@ class FxLMS:
         self._noise_i += 1
         return self._noise_block[self._noise_i - 1]
 
-    def command(self, u: np.ndarray) -> np.ndarray:
-        """Push the reference sample u(k) (n_ref,) and return the actuator command f(k) + xi(k)."""
+    def command(self, u: np.ndarray, probe: bool = True) -> np.ndarray:
+        """Push the reference sample u(k) (n_ref,) and return the actuator command f(k) + xi(k).
+
+        ``probe=False``: no aux noise this sample (xi(k) = 0 enters the history, the RNG does not
+        advance), i.e. exactly the frozen FIR output W^T U(k) -- for running without identification.
+        """
         uh = self.u_hist
         uh[:, 1:] = uh[:, :-1]
         uh[:, 0] = u
         f = self._W2 @ uh[:, : self.n_w].reshape(-1)
-        xi = self._noise() if self.aux_std > 0 else np.zeros(self.n_act)
+        xi = self._noise() if (probe and self.aux_std > 0) else np.zeros(self.n_act)
         xh = self.xi_hist
         xh[:, 1:] = xh[:, :-1]
         xh[:, 0] = xi
@@ -174,6 +186,87 @@ class FxLMS:
             self.W *= 1 - self.leak
         self._W2 -= (2 * step_w) * (err @ gh.reshape(self.n_err, -1)).reshape(self.n_act, -1)
         return eps
+
+    # -- persistence (the runtime loads a filter from the controller file) ---------------------
+    _INT_FIELDS = ("n_ref", "n_act", "n_err", "n_w", "n_v", "n_h")
+    _FLOAT_FIELDS = ("mu_w", "mu_v", "aux_std", "leak", "mu_h", "eps")
+    _BOOL_FIELDS = ("normalized", "remove_aux", "adapting", "identifying")
+
+    def state_dict(self) -> dict:
+        """JSON-able state: every constructor field, the weights and the two mode flags.
+
+        Keys: ``n_ref, n_act, n_err, n_w, n_v, n_h`` (int), ``mu_w, mu_v, aux_std, leak,
+        mu_h, eps`` (float), ``normalized, remove_aux`` (bool), ``seed`` (int or None),
+        ``W`` (n_act x n_ref x n_w nested lists; N per reference unit), ``V``
+        (n_err x n_act x n_v; error unit per N), ``H`` (n_err x n_ref x n_h; empty
+        innermost lists when n_h = 0), ``adapting``, ``identifying`` (bool).
+        Not stored: the tap histories (u, xi, filtered reference, its power) and the RNG
+        position -- :meth:`from_state_dict` gives a filter with zero histories whose aux
+        noise restarts from ``seed``.  Floats go through ``tolist`` (exact in JSON).
+        """
+        d = {k: int(getattr(self, k)) for k in self._INT_FIELDS}
+        d.update({k: float(getattr(self, k)) for k in self._FLOAT_FIELDS})
+        d.update({k: bool(getattr(self, k)) for k in ("normalized", "remove_aux")})
+        d["seed"] = None if self.seed is None else int(self.seed)
+        d["W"], d["V"], d["H"] = self.W.tolist(), self.V.tolist(), self.H.tolist()
+        d["adapting"], d["identifying"] = bool(self.adapting), bool(self.identifying)
+        return d
+
+    @classmethod
+    def from_state_dict(cls, d: dict, *, strict: bool = False) -> "FxLMS":
+        """Rebuild a filter from :meth:`state_dict` (weights set, histories zero).
+
+        Raises ``ValueError`` naming the key on a missing key, a wrong type or a weight array
+        of the wrong shape / with non-finite entries.  Extra keys (e.g. the controller file's
+        ``kind``, ``fs_hz``, signal names) are ignored unless ``strict``; a ``kind`` other than
+        ``"fxlms"`` is an error.
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"FxLMS state: expected a dict, got {type(d).__name__}")
+        known = set(cls._INT_FIELDS + cls._FLOAT_FIELDS + cls._BOOL_FIELDS) | {"seed", "W", "V", "H"}
+        missing = sorted(known - set(d))
+        if missing:
+            raise ValueError(f"FxLMS state: missing key(s) {missing}")
+        if "kind" in d and d["kind"] != "fxlms":
+            raise ValueError(f"FxLMS state: key 'kind' is {d['kind']!r}, expected 'fxlms'")
+        if strict and set(d) - known:
+            raise ValueError(f"FxLMS state: unknown key(s) {sorted(set(d) - known)}")
+        kw = {}
+        for k in cls._INT_FIELDS:
+            v = d[k]
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f"FxLMS state: key {k!r} must be an int, got {v!r}")
+            kw[k] = int(v)
+        for k in cls._FLOAT_FIELDS:
+            v = d[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+                raise ValueError(f"FxLMS state: key {k!r} must be a finite number, got {v!r}")
+            kw[k] = float(v)
+        for k in cls._BOOL_FIELDS:
+            if not isinstance(d[k], (bool, np.bool_)):
+                raise ValueError(f"FxLMS state: key {k!r} must be a bool, got {d[k]!r}")
+        seed = d["seed"]
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
+            raise ValueError(f"FxLMS state: key 'seed' must be an int or None, got {seed!r}")
+        try:
+            fx = cls(**kw, normalized=bool(d["normalized"]), remove_aux=bool(d["remove_aux"]),
+                     seed=None if seed is None else int(seed))
+        except ValueError as exc:
+            raise ValueError(f"FxLMS state: {exc}") from None
+        for k, arr in (("W", fx.W), ("V", fx.V), ("H", fx.H)):
+            try:
+                a = np.asarray(d[k], dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"FxLMS state: key {k!r} is not a numeric array") from None
+            if arr.size == 0 and a.size == 0:
+                continue  # H with n_h = 0: [[[]]] or [] both fine
+            if a.shape != arr.shape:
+                raise ValueError(f"FxLMS state: key {k!r} has shape {a.shape}, expected {arr.shape}")
+            if not np.isfinite(a).all():
+                raise ValueError(f"FxLMS state: key {k!r} has non-finite entries")
+            arr[...] = a  # in place: _W2/_V2 are views of W/V
+        fx.adapting, fx.identifying = bool(d["adapting"]), bool(d["identifying"])
+        return fx
 
     def healthy(self) -> bool:
         return bool(np.isfinite(self.W).all() and np.isfinite(self.V).all())
@@ -237,6 +330,9 @@ class SimulationResult:
     diverged: bool = False
     stopped_at: int | None = None
     controller: FxLMS | None = None
+    track_k: np.ndarray | None = None  # (n_track,) samples at which V was recorded (``track_hz``)
+    track_V: np.ndarray | None = None  # (n_track, K, M) V's response at track_hz after sample track_k
+    track_P: np.ndarray | None = None  # (n_track, K, M) the true secondary path (active plant) at track_hz
 
     @property
     def t(self) -> np.ndarray:
@@ -284,6 +380,8 @@ def simulate(
     divergence_factor: float = 1e3,
     baseline_samples: int | None = None,
     on_divergence: str = "raise",
+    track_hz: float | None = None,
+    track_every: int = 100,
 ) -> SimulationResult:
     """Run plant and controller sample by sample.
 
@@ -292,7 +390,9 @@ def simulate(
     ``reference``: (N, R) (or (N,)) reference samples u(k); ``disturbance``: (N, nd)
     inputs of the disturbance path.  The controller outputs nothing and does not adapt
     before ``control_on`` (the seed switches control on after 500 samples); the aux
-    noise identification of V runs from the start.
+    noise identification of V runs from the start.  ``track_hz``: every ``track_every``
+    samples record V's response and the true secondary path at that frequency
+    (:attr:`SimulationResult.track_V`, ``track_P``), for convergence plots.
     """
     if on_divergence not in ("raise", "stop"):
         raise ValueError(f"on_divergence must be 'raise' or 'stop', got {on_divergence!r}")
@@ -311,6 +411,9 @@ def simulate(
         raise ValueError("controller channel counts do not match the plant / reference")
     delay = p0.delay
     baseline_samples = baseline_samples or max(int(0.1 * p0.fs), 1)
+    if track_hz is not None and (int(track_every) < 1 or not 0 <= float(track_hz) < p0.fs / 2):
+        raise ValueError(f"track_hz must be in [0, fs/2) and track_every >= 1, got {track_hz}, {track_every}")
+    tk, tV, tP, tP_seg, P_seg = [], [], [], -1, None
 
     e_out = np.zeros((N, p0.n_err))
     a_out = np.zeros((N, p0.n_act))
@@ -366,7 +469,16 @@ def simulate(
                             f"{divergence_factor:g} x uncontrolled {base:.3g}; lower mu_w/mu_v", k, res)
                     controller.W[:] = 0.0  # stop: controller off, the record stays finite
             w_norm[k] = np.sqrt(controller._W2.reshape(-1) @ controller._W2.reshape(-1))
-    return SimulationResult(p0.fs, e_out, a_out, w_norm, e_inj, diverged, stopped, controller)
+            if track_hz is not None and (k + 1) % int(track_every) == 0:
+                if tP_seg != seg:
+                    P_seg, tP_seg = plant.frequency_response(float(track_hz)), seg
+                tk.append(k)
+                tV.append(controller.model_response(float(track_hz), p0.fs))
+                tP.append(P_seg)
+    res = SimulationResult(p0.fs, e_out, a_out, w_norm, e_inj, diverged, stopped, controller)
+    if track_hz is not None:
+        res.track_k, res.track_V, res.track_P = np.array(tk, int), np.array(tV), np.array(tP)
+    return res
 
 
 # -- the plain loop the benchmark compares against ------------------------------------------------
