@@ -1,22 +1,291 @@
-"""Samples per second of the FxLMS update: our vectorised step vs a plain per-sample Python loop.
+"""Samples per second of the on-line adaptation updates: FeAF and FxLMS, Python vs C vs plain loops.
 
-Both run the same algebra (command f = W^T U, modelling error, filtered reference,
-V and W updates; plain LMS so the two agree to rounding -- ``tests/test_fxlms.py``
-checks that) on random data for a SISO and a multichannel configuration.  The plant
-simulation is not included (the update alone).  Prints samples/s and the ratio, and
-whether the loop keeps up with the seed's 877 Hz and our 2 kHz sample rate.
+FeAF (seed 000 eqs. 22-28, NLMS, modified filtered error; one sample = basis filters, output,
+S^-1 error filter, regressor filters, update, divergence check):
 
-Usage: ``.venv/bin/python benchmarks/adaptive.py [--samples N]``
+* ``avis_design.runtime.adaptive.FeAFRuntime.step`` (the Python runtime, numpy per sample);
+* a plain numpy loop: the same matrix-vector products with a full-matrix NLMS update and no
+  loops/masks/divergence check (the obvious baseline a user would write);
+* ``avis_feaf_step`` of ``avis_design/runtime/avis_adaptive.h`` compiled with ``gcc -O2
+  -std=c99`` (time = minimum over rounds of one pass over a 1024-sample input ring in cache,
+  as in benchmarks/runtime.py).
+
+Configurations: the ``stage-on-avis`` set-up of :func:`avis_design.adaptive.feaf.build_setup`
+(4 outputs, 12 basis functions, 8 error inputs, S^-1 with 44 states) and a synthetic 6-DOF
+case (6 actuators, 6 floor axes -> 12 weak-integrator basis functions + r, r', r'' = 15,
+12 error inputs, a 72-state S^-1, every weight adapted).  Issue goal: the C update at
+>= 10 kHz for the 6-DOF case with margin.
+
+FxLMS (seed 004): ``avis_fxlms_step`` in C (fixed secondary-path model V, no probe noise,
+plain LMS step) and the Python runtime ``FxLMSRuntime.step`` on the same ring; our vectorised
+``FxLMS.command`` + ``update`` with on-line V identification against a plain per-sample
+Python loop (:func:`fxlms.reference_step_python`, the same algebra on lists).
+
+Usage: ``.venv/bin/python benchmarks/adaptive.py [--samples N] [--rounds R]``
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
+import subprocess
+import tempfile
 import time
+from pathlib import Path
 
+import control
 import numpy as np
 
+from avis_design import export, runtime
 from avis_design.adaptive import fxlms
+from avis_design.controller import Controller, Signal
+from avis_design.runtime.adaptive import FeAFRuntime
+
+FS = 5000.0
+RING = 1024
+C_BENCH = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "avis_adaptive.h"
+#include "bench.h"
+
+static double U[1024][BENCH_NU], E[1024][BENCH_AD_NE];
+
+static double now(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec + 1e-9 * t.tv_nsec;
+}
+
+int main(int argc, char **argv)
+{
+    static double work[BENCH_AD_WORK];
+    avis_feaf_config_t cfg = BENCH_AD_CONFIG;
+    avis_feaf_t s;
+    double y[BENCH_NY], best = 1e30, sink = 0.0;
+    long rounds = argc > 1 ? atol(argv[1]) : 200, i, k;
+    /* stdin: the same 1024-sample ring the Python runtime runs on (u then e per sample) */
+    for (k = 0; k < 1024; ++k)
+        if (fread(U[k], sizeof(double), BENCH_NU, stdin) != BENCH_NU ||
+            fread(E[k], sizeof(double), BENCH_AD_NE, stdin) != BENCH_AD_NE) return 2;
+    if (avis_feaf_init(&s, &cfg, work) != AVIS_OK) return 3;
+    for (i = 0; i < rounds; ++i) {
+        double t0 = now(), t1;
+        for (k = 0; k < 1024; ++k) {
+            avis_feaf_step(&s, U[k], E[k], y);
+            sink += y[0];
+        }
+        t1 = now();
+        if (t1 - t0 < best) best = t1 - t0;
+    }
+    printf("%.9g %ld %d %.6g\n", best / 1024, s.diverged_at, s.adapting, sink);
+    return 0;
+}
+"""
+
+
+def _stable(rng, n, radius=(0.6, 0.995)):
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    return Q @ np.diag(rng.uniform(*radius, n)) @ Q.T
+
+
+def _ss(A, B, C, D):
+    return {"nx": int(A.shape[0]), "A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist()}
+
+
+def synthetic_6dof(seed: int = 0, nxe: int = 72) -> tuple[Controller, dict]:
+    """A 6-actuator FeAF set-up of the stage-on-avis structure with random stable filters."""
+    rng = np.random.default_rng(seed)
+    nf, ny, ne = 6, 6, 12
+    nu, nb = nf + 3, 2 * nf + 3
+    Ab = np.kron(np.eye(nf), np.array([[0.9999, 0.0], [1e-4, 0.9999]]))
+    Bb = np.hstack([np.kron(np.eye(nf), np.array([[1e-4], [1e-8]])), np.zeros((2 * nf, 3))])
+    Cb = np.vstack([np.kron(np.eye(nf), [[1.0, 0.0]]), np.kron(np.eye(nf), [[0.0, 1.0]]), np.zeros((3, 2 * nf))])
+    Db = np.zeros((nb, nu))
+    Db[2 * nf:, nf:] = np.eye(3)
+    Ae = _stable(rng, nxe)
+    Be, Ce, De = rng.standard_normal((nxe, ne)) * 0.1, rng.standard_normal((ny, nxe)) * 0.1, rng.standard_normal((ny, ne))
+    group = {"name": "avis6", "outputs": list(range(ny)), "basis": list(range(nb)), "basis_scale": [1.0] * nb,
+             "initial_weights": (0.1 * rng.standard_normal((ny, nb))).tolist(), "adapt_mask": [[True] * nb] * ny,
+             "error_sign": 1.0, "regressor_filter": {"b": [0.99, -1.98, 0.99], "a": [1.0, -1.97, 0.9702]},
+             "mu": 1e-3}
+    section = {"kind": "feaf", "fs_hz": FS, "law": "nlms", "law_parameters": {"lam": 1.0, "p0": 1.0, "q": 0.0, "r": 1.0},
+               "modified_error": True, "warmup_samples": 0, "divergence_factor": 1e6,
+               "error_names": [f"e{i}" for i in range(ne)], "error_units": ["m/s^2"] * ne,
+               "basis_filter": _ss(Ab, Bb, Cb, Db), "error_filter": _ss(Ae, Be, Ce, De), "groups": [group]}
+    sys_ = control.ss([], [], [], np.zeros((ny, nu)), 1 / FS)
+    ctrl = Controller(sys_, "feaf", "synthetic-6dof", tuple(Signal(f"u{i}", "m/s^2") for i in range(nu)),
+                      tuple(Signal(f"F{i}", "N") for i in range(ny)), {}, adaptation=section)
+    return ctrl, section
+
+
+def stage_on_avis() -> tuple[Controller, dict]:
+    from avis_design import rigs
+    from avis_design.adaptive import feaf
+
+    setup = feaf.build_setup(rigs.load("stage-on-avis"), fs_hz=FS)
+    run = feaf.adapt(setup, duration_s=0.5, mu=0.02, seed=0)
+    section = feaf.adaptation_section(setup, run)
+    section["warmup_samples"] = 0  # every timed sample adapts
+    section["divergence_factor"] = 1e12  # random error inputs: keep adapting through all rounds
+    ctrl = feaf.converged_controller(setup, run.W_converged, run.wa_converged)
+    return Controller(ctrl.sys, ctrl.kind, ctrl.rig, ctrl.inputs, ctrl.outputs, {}, adaptation=section), section
+
+
+def plain_numpy_loop(section: dict, U: np.ndarray, E: np.ndarray) -> float:
+    """The obvious baseline: filters as matrix products, full-matrix NLMS, no masks/checks."""
+    A, B, C, D = (np.asarray(section["basis_filter"][k], dtype=float) for k in "ABCD")
+    Ae, Be, Ce, De = (np.asarray(section["error_filter"][k], dtype=float) for k in "ABCD")
+    ny = Ce.shape[0]
+    W = np.zeros((ny, C.shape[0]))
+    xb, xe, pf = np.zeros(A.shape[0]), np.zeros(Ae.shape[0]), np.zeros(C.shape[0])
+    t0 = time.perf_counter()
+    for u, e in zip(U, E):
+        psi = C @ xb + D @ u
+        xb = A @ xb + B @ u
+        y = W @ psi
+        eps = Ce @ xe + De @ e
+        xe = Ae @ xe + Be @ e
+        W -= (0.01 / (1.0 + pf @ pf)) * np.outer(eps, pf)
+        pf = psi
+    assert np.isfinite(y).all()
+    return U.shape[0] / (time.perf_counter() - t0)
+
+
+def python_runtime(path: Path, U: np.ndarray, E: np.ndarray) -> float:
+    rt = runtime.load(path)
+    assert isinstance(rt, FeAFRuntime)
+    t0 = time.perf_counter()
+    for u, e in zip(U, E):
+        rt.step(u, e)
+    rate = U.shape[0] / (time.perf_counter() - t0)
+    assert rt.diverged_at is None, "the benchmark data made the Python runtime diverge"
+    return rate
+
+
+def c_runtime(header: Path, rounds: int, workdir: Path, U: np.ndarray, E: np.ndarray) -> tuple[float, int]:
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        return float("nan"), -1
+    if Path(header).resolve() != (workdir / "bench.h").resolve():
+        shutil.copy(header, workdir / "bench.h")
+    shutil.copy(runtime.header_path(), workdir / "avis_runtime.h")
+    shutil.copy(runtime.adaptive_header_path(), workdir / "avis_adaptive.h")
+    (workdir / "bench.c").write_text(C_BENCH)
+    exe = workdir / "bench"
+    subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Werror", "-o", str(exe), "bench.c", "-lm"], cwd=workdir, check=True)
+    ring = np.ascontiguousarray(np.hstack([U[:RING], E[:RING]]), dtype="<f8").tobytes()
+    out = subprocess.run([str(exe), str(rounds)], input=ring, capture_output=True, check=True).stdout.split()
+    per_sample, diverged_at, adapting = float(out[0]), int(out[1]), int(out[2])
+    if diverged_at != -1 or not adapting:
+        raise RuntimeError(f"C benchmark diverged at sample {diverged_at}: the timing would not include updates")
+    return 1.0 / per_sample, diverged_at
+
+
+def bench_feaf(samples: int, rounds: int) -> None:
+    print("FeAF update (NLMS, modified error), samples/s:")
+    print(f"{'configuration':44s} {'C -O2':>11s} {'Py runtime':>11s} {'numpy loop':>11s} {'C/Py':>7s} {'C/numpy':>8s}  10 kHz?")
+    rng = np.random.default_rng(1)
+    for name, build in (("stage-on-avis (4 out, 12 basis, 8 err)", stage_on_avis),
+                        ("6-DOF (6 out, 15 basis, 12 err)", synthetic_6dof)):
+        ctrl, section = build()
+        with tempfile.TemporaryDirectory(prefix="avis_bench_ad_") as tmp:
+            paths = export.write(ctrl, tmp, fs_hz=FS, formats=("json", "h"), basename="bench")
+            nu, ne = ctrl.sys.ninputs, len(section["error_names"])
+            # one zero-mean random ring (a non-zero mean is integrated twice by the floor basis)
+            ring = rng.standard_normal((RING, nu + ne)) * 1e-4
+            ring -= ring.mean(axis=0)
+            reps = -(-samples // RING)
+            U, E = np.tile(ring[:, :nu], (reps, 1))[:samples], np.tile(ring[:, nu:], (reps, 1))[:samples]
+            py = python_runtime(paths["json"], U, E)
+            base = plain_numpy_loop(section, U, E)
+            c, _ = c_runtime(paths["h"], rounds, Path(tmp), U, E)
+        nxe = section["error_filter"]["nx"]
+        print(f"{name + f', S^-1 nx={nxe}':44s} {c:11.0f} {py:11.0f} {base:11.0f} {c / py:7.0f} {c / base:8.0f}  "
+              f"{'yes' if c >= 1e4 else 'NO'} ({c / 1e4:.0f}x margin)")
+
+
+C_FX_BENCH = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "avis_adaptive.h"
+#include "bench.h"
+
+static double U[1024][BENCH_AD_N_REF], E[1024][BENCH_AD_N_ERR];
+
+static double now(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec + 1e-9 * t.tv_nsec;
+}
+
+int main(int argc, char **argv)
+{
+    static double work[BENCH_AD_WORK];
+    avis_fxlms_config_t cfg = BENCH_AD_CONFIG;
+    avis_fxlms_t s;
+    double f[BENCH_AD_N_ACT], best = 1e30, sink = 0.0;
+    long rounds = argc > 1 ? atol(argv[1]) : 200, i, k;
+    for (k = 0; k < 1024; ++k)
+        if (fread(U[k], sizeof(double), BENCH_AD_N_REF, stdin) != BENCH_AD_N_REF ||
+            fread(E[k], sizeof(double), BENCH_AD_N_ERR, stdin) != BENCH_AD_N_ERR) return 2;
+    if (avis_fxlms_init(&s, &cfg, work) != AVIS_OK) return 3;
+    for (i = 0; i < rounds; ++i) {
+        double t0 = now(), t1;
+        for (k = 0; k < 1024; ++k) {
+            avis_fxlms_step(&s, U[k], E[k], f);
+            sink += f[0];
+        }
+        t1 = now();
+        if (t1 - t0 < best) best = t1 - t0;
+    }
+    printf("%.9g %ld %d %.6g\n", best / 1024, s.diverged_at, s.adapting, sink);
+    return 0;
+}
+"""
+
+
+def bench_fxlms_c(cfg, samples: int, rounds: int) -> tuple[float, float]:
+    """C avis_fxlms_step (fixed V, no probe) vs the Python runtime on the same ring: samples/s."""
+    R, M, K, Nw, Nv = cfg
+    rng = np.random.default_rng(3)
+    fx = fxlms.FxLMS(R, M, K, n_w=Nw, n_v=Nv, mu_w=1e-6, mu_v=0.0, aux_std=0.0, normalized=False)
+    fx.V[...] = 1e-2 * rng.standard_normal(fx.V.shape)
+    section = {**fx.state_dict(), "kind": "fxlms", "fs_hz": FS, "reference_names": [f"u{i}" for i in range(R)],
+               "error_names": [f"e{i}" for i in range(K)], "error_units": ["m/s^2"] * K,
+               "actuator_names": [f"F{i}" for i in range(M)]}
+    ctrl = Controller(control.ss([], [], [], np.zeros((M, R)), 1 / FS), "fxlms", "bench",
+                      tuple(Signal(f"u{i}", "m/s^2") for i in range(R)), tuple(Signal(f"F{i}", "N") for i in range(M)),
+                      {}, adaptation=section)
+    ring = rng.standard_normal((RING, R + K)) * 1e-2
+    cc = shutil.which("gcc") or shutil.which("cc")
+    with tempfile.TemporaryDirectory(prefix="avis_bench_fx_") as tmp:
+        tmp = Path(tmp)
+        paths = export.write(ctrl, tmp, fs_hz=FS, formats=("json", "h"), basename="bench")
+        rt = runtime.load(paths["json"])
+        t0 = time.perf_counter()
+        for k in range(samples):
+            rt.step(ring[k % RING, :R], ring[k % RING, R:])
+        py = samples / (time.perf_counter() - t0)
+        if cc is None:
+            return float("nan"), py
+        shutil.copy(runtime.header_path(), tmp / "avis_runtime.h")
+        shutil.copy(runtime.adaptive_header_path(), tmp / "avis_adaptive.h")
+        (tmp / "bench.c").write_text(C_FX_BENCH)
+        subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Werror", "-o", str(tmp / "bench"), "bench.c", "-lm"], cwd=tmp,
+                       check=True)
+        out = subprocess.run([str(tmp / "bench"), str(rounds)], input=np.ascontiguousarray(ring, dtype="<f8").tobytes(),
+                             capture_output=True, check=True).stdout.split()
+    if int(out[1]) != -1 or not int(out[2]):
+        raise RuntimeError("C FxLMS benchmark diverged: the timing would not include updates")
+    return 1.0 / float(out[0]), py
+
 
 CONFIGS = {  # name: (n_ref, n_act, n_err, n_w, n_v)
     "SISO, 8 / 128 taps": (1, 1, 1, 8, 128),
@@ -62,15 +331,22 @@ def bench_python(cfg, n: int, rng) -> float:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=4000)
+    ap.add_argument("--rounds", type=int, default=300, help="C: rounds of 1024 samples (minimum taken)")
     args = ap.parse_args(argv)
+    bench_feaf(args.samples, args.rounds)
+    print()
+    print("FxLMS update, samples/s: C avis_fxlms_step (fixed V, plain LMS), the Python runtime (FxLMSRuntime:")
+    print("command + update, fixed V), our vectorised FxLMS with on-line V identification, the plain Python loop:")
     rng = np.random.default_rng(0)
-    print(f"{'configuration':36s} {'vectorised [1/s]':>17s} {'plain loop [1/s]':>17s} {'ratio':>7s}  real time at 2 kHz?")
+    print(f"{'configuration':36s} {'C -O2':>10s} {'Py runtime':>11s} {'vectorised':>11s} {'plain loop':>11s} "
+          f"{'C/Py rt':>8s} {'vec/plain':>9s}  10 kHz in C?")
     for name, cfg in CONFIGS.items():
         n_py = max(args.samples // (cfg[1] * cfg[2]), 200)
+        c, py_rt = bench_fxlms_c(cfg, args.samples, args.rounds)
         vec = bench_vectorised(cfg, args.samples, rng)
         py = bench_python(cfg, n_py, rng)
-        print(f"{name:36s} {vec:17.0f} {py:17.0f} {vec / py:7.1f}  {'yes' if vec > 2000 else 'no'}"
-              f" (seed: 877 Hz {'kept' if vec > 877 else 'not kept'})")
+        print(f"{name:36s} {c:10.0f} {py_rt:11.0f} {vec:11.0f} {py:11.0f} {c / py_rt:8.0f} {vec / py:9.1f}  "
+              f"{'yes' if c >= 1e4 else 'NO'} ({c / 1e4:.0f}x)")
 
 
 if __name__ == "__main__":

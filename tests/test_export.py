@@ -361,7 +361,7 @@ def test_bad_files_each_name_the_field(tmp_path):
         assert exc.value.field == field, str(exc.value)
         assert str(q) in str(exc.value)
 
-    expect("format_version", lambda d: d.update(format_version=2))
+    expect("format_version", lambda d: d.update(format_version=3))
     expect("format", lambda d: d.update(format="something.else"))
     expect("coefficients.state_space.A", lambda d: d["coefficients"]["state_space"]["A"].pop())
     expect("coefficients.state_space.B[1]", lambda d: d["coefficients"]["state_space"]["B"][1].append(0.0))

@@ -178,7 +178,7 @@ def test_converged_controller_reproduces_the_discrete_feedforward(setup, nlms_ru
     np.testing.assert_allclose(Y, expected, rtol=1e-7, atol=1e-9 * np.abs(expected).max())
 
 
-def test_feaf_design_exports_with_setup_in_metadata(stage_rig, tmp_path):
+def test_feaf_design_exports_with_setup_and_adaptation_section(stage_rig, tmp_path):
     from avis_design import export
     from avis_design.designs import available, design
 
@@ -195,6 +195,20 @@ def test_feaf_design_exports_with_setup_in_metadata(stage_rig, tmp_path):
     assert fig["setup"]["S_inv_avis"]["spectral_radius"] < 1
     assert len(fig["theta_ddot_attenuation"]) == 4
     assert doc["checks"]["passed"]
+    # the on-line set-up is the file's validated adaptation section (format 2), started from
+    # the converged weights; the adaptive runtime frozen reproduces the fixed filter
+    from avis_design import runtime
+
+    ad = doc["adaptation"]
+    assert doc["format_version"] == 2 and ad["kind"] == "feaf" and ad["law"] == "nlms"
+    assert ad["groups"][0]["mu"] == 0.02 and ad["warmup_samples"] == 2000
+    np.testing.assert_array_equal(ad["groups"][0]["initial_weights"], res.controller.adaptation["groups"][0]["initial_weights"])
+    np.testing.assert_allclose(np.array(ad["groups"][1]["initial_weights"])[0], fig["converged_stage_weights"], rtol=1e-15)
+    rt, fixed = runtime.load(paths["json"]), runtime.load(paths["json"], adaptive=False)
+    rng = np.random.default_rng(2)
+    U = np.column_stack([rng.standard_normal((2000, 3)) * 1e-2, rng.standard_normal((2000, 3)) * 1e-3])
+    Y = fixed.run(U)
+    assert np.max(np.abs(rt.run(U) - Y)) <= 1e-10 * np.max(np.abs(Y))
 
 
 def test_notebook_executes(tmp_path, monkeypatch):
@@ -214,3 +228,25 @@ def test_notebook_is_percent_format():
     nb = jupytext.read(NOTEBOOK)
     kinds = [c.cell_type for c in nb.cells]
     assert kinds.count("markdown") >= 4 and kinds.count("code") >= 5
+
+
+def test_adaptation_filters_equal_the_simulation_signals(setup):
+    """The file's basis filter (state space) reproduces basis_signals (lfilter), and the error
+    filter reproduces the closed loop's filtered errors from the measured signals."""
+    n = 3000
+    rng = np.random.default_rng(4)
+    t = np.arange(n) * setup.T
+    ref = feaf.reference_samples(t, setup.T)
+    a0 = rng.standard_normal((n, 3)) * 1e-2
+    Psi, Psi_a = feaf.basis_signals(setup, ref, a0)
+    U = np.column_stack([a0, ref["r_avg"], ref["r_dot"], ref["r_ddot"]])
+    A, B, C, D = feaf.basis_filter_ss(setup)
+    _, Y, _ = scipy.signal.dlsim((A, B, C, D, setup.T), U)
+    want = np.hstack([Psi, Psi_a])
+    assert np.all(np.abs(Y - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0))
+    run = feaf.adapt(setup, duration_s=0.6, seed=2, record=True, save_every=1)
+    A, B, C, D = feaf.error_filter_ss(setup)
+    _, eps, _ = scipy.signal.dlsim((A, B, C, D, setup.T), run.recorded["errors"])
+    sim = np.column_stack([run.outputs[f"eps_{c}"] for c in ("x", "z", "M", "a")])
+    # (run.outputs holds the raw filtered errors, before the modified-error correction)
+    assert np.all(np.abs(eps - sim).max(axis=0) <= 1e-9 * np.abs(sim).max(axis=0))

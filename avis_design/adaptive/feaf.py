@@ -101,6 +101,15 @@ converged AVIS feedforward).  The noisy PSDs (Welch) and the output-noise limit 
 response of the measurement to the sensor noises alone = the part uncorrelated with a0 and
 r) are simulated separately.
 
+On line (controller file): :func:`adaptation_section` writes the set-up -- the basis filters
+as one discrete state space (:func:`basis_filter_ss`), the S^-1 models as one discrete state
+space of the measured signals (:func:`error_filter_ss`: accelerations, e = r - delta_x and the
+feedback commands, :data:`ERROR_INPUTS`), scales, masks, step sizes, law, limits, initial
+weights -- for :mod:`avis_design.runtime.adaptive` and ``avis_adaptive.h``.
+``adapt(record=True)`` stores exactly those runtime inputs and error inputs; replayed through
+the runtime loaded from the file they give the simulated weight trajectory (measured: 1e-11
+of the weights' range after 1.5 s, ``tests/test_runtime_adaptive.py``).
+
 Libraries: python-control (interconnect, sampling), scipy.signal (lfilter, welch, dlsim),
 numpy.  The FeAF algorithm, basis construction and inversions are our own code.
 """
@@ -456,14 +465,16 @@ def build_setup(rig, *, fs_hz: float = 5000.0, weak_integrator_hz: float = 0.1, 
 # the simulated rig (discrete, exact ZOH) and its closed loops
 # --------------------------------------------------------------------------------------
 def closed_loop(setup: FeAFSetup, mismatch: Mismatch | None = None, *, avis_feedback: bool = True,
-                with_filtered_error: bool = True) -> control.StateSpace:
+                with_filtered_error: bool = True, feedback_outputs: bool = False) -> control.StateSpace:
     """Discrete closed loop of the true plant.
 
     Inputs: ``ff_F_x, ff_F_z, ff_M, ff_F_a, r, a0_x0, a0_z0, a0_theta0, n_x1_ddot, n_z1_ddot,
     n_theta_ddot, n_delta_x`` (feedforward forces, reference, floor acceleration
     (zero-order held), sensor noises).  Outputs: the true ``<y>_true`` and measured ``<y>``
     signals of :data:`MEAS`, ``e_true`` (= r - delta_x), and with ``with_filtered_error``
-    ``eps_i_x, eps_i_z, eps_i_M, eps_a``.
+    ``epsi_x, epsi_z, epsi_M, eps_a``; with ``feedback_outputs`` (and ``avis_feedback``) last
+    the feedback commands ``F_x_fb, F_z_fb, M_fb, F_a_fb`` (what the on-line runtime's
+    filtered-error model needs besides the measurements).
     """
     T = setup.T
     model = setup.model
@@ -507,6 +518,10 @@ def closed_loop(setup: FeAFSetup, mismatch: Mismatch | None = None, *, avis_feed
         systems.append(_diag_filter_ss(np.r_[0.0, bl], np.r_[al, 0.0], 1, T, ["F_a_fb"], ["L_pid"], "L_pid"))
         systems.append(control.summing_junction(["eps_a_raw", "L_pid"], "eps_a", dt=T))
         outputs += ["epsi_x", "epsi_z", "epsi_M", "eps_a"]
+    if feedback_outputs:
+        if not avis_feedback:
+            raise ValueError("feedback_outputs needs avis_feedback=True (the skyhook commands)")
+        outputs += [f"{a}_fb" for a in AVIS_INPUTS] + ["F_a_fb"]
     inputs = [*(f"ff_{u}" for u in model.inputs), "r", *a0_names, *(f"n_{y}" for y in MEAS)]
     cl = control.interconnect(systems, inplist=inputs, outlist=outputs, inputs=inputs, outputs=outputs,
                               check_unused=False, dt=T)
@@ -630,13 +645,18 @@ class FeAFRun:
     stopped_at: int | None = None
     law: str = "nlms"
     settings: dict = field(default_factory=dict)
+    # with ``adapt(record=True)``: what an on-line runtime sees, sample by sample --
+    # "inputs" (n, 6): measured floor accelerations x0'', z0'', theta0'' and the reference basis
+    # r (hold-interval average), r', r''; "errors" (n, 8): measured x1'', z1'', theta'',
+    # e_delta_x = r - delta_x, and the feedback commands F_x_fb, F_z_fb, M_fb, F_a_fb
+    recorded: dict | None = None
 
 
 def _scenario_signals(setup, duration_s: float, seed: int, noise):
     """The seeded test scenario shared by :func:`adapt` and :func:`noisy_spectra`: sample
     grid, reference, floor acceleration (true; measured with sensor noise), sensor noises
     and the basis functions of the measured floor.  Returns
-    ``(T, fs, n, t, ref, a0, nse, Psi, Psi_a)``."""
+    ``(T, fs, n, t, ref, a0, nse, Psi, Psi_a, a0_meas)``."""
     T, fs = setup.T, setup.fs_hz
     n = int(round(duration_s * fs))
     rng = np.random.default_rng(seed)
@@ -646,7 +666,7 @@ def _scenario_signals(setup, duration_s: float, seed: int, noise):
     a0_meas = a0 + _white(n, noise.floor_accel_density, fs, rng)
     nse = np.hstack([_white(n, noise.accel_density, fs, rng), _white(n, noise.stage_density, fs, rng)])
     Psi, Psi_a = basis_signals(setup, ref, a0_meas)
-    return T, fs, n, t, ref, a0, nse, Psi, Psi_a
+    return T, fs, n, t, ref, a0, nse, Psi, Psi_a, a0_meas
 
 
 def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: float = 0.05, mu_stage: float | None = None,
@@ -654,12 +674,16 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
           noise: Noise | None = None, seed: int = 0, W0: np.ndarray | None = None, wa0: np.ndarray | None = None,
           adapt_avis: bool = True, adapt_stage: bool = True, average_s: float = 1.0, save_every: int = 50,
           divergence_factor: float = 1e3, on_divergence: str = "raise", scale_window_s: float = 1.0,
-          structure: str = "model", warmup_s: float = 0.4, modified: bool = True) -> FeAFRun:
+          structure: str = "model", warmup_s: float = 0.4, modified: bool = True, record: bool = False) -> FeAFRun:
     """Run FeAF on the (mismatched) rig: both update laws (eqs. 22 and 26) at every sample.
 
     ``law``: ``"nlms"`` (``mu``, ``mu_stage`` default ``mu``), ``"rls"`` (forgetting ``lam``,
     initial covariance ``p0``), ``"kalman"`` (random-walk ``q``, measurement variance ``r``,
     ``p0``); all on unit-RMS-scaled regressors.  Returns a :class:`FeAFRun`.
+
+    ``record=True`` also stores the runtime's input and error-input signals
+    (:attr:`FeAFRun.recorded`): fed to :mod:`avis_design.runtime.adaptive` loaded from
+    :func:`adaptation_section` they reproduce the weight trajectory (the replay test).
     """
     if on_divergence not in ("raise", "stop"):
         raise ValueError(f"on_divergence must be 'raise' or 'stop', got {on_divergence!r}")
@@ -671,7 +695,7 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
     structure_mask(setup, structure)
     mismatch = Mismatch.seed_test(setup.model) if mismatch is None else mismatch
     noise = Noise() if noise is None else noise
-    T, fs, n, t, ref, a0, nse, Psi, Psi_a = _scenario_signals(setup, duration_s, seed, noise)
+    T, fs, n, t, ref, a0, nse, Psi, Psi_a, a0_meas = _scenario_signals(setup, duration_s, seed, noise)
     nw = max(1, min(n, int(scale_window_s * fs)))
     scale = np.sqrt(np.mean(Psi[:nw] ** 2, axis=0)) + 1e-300
     scale_a = np.sqrt(np.mean(Psi_a[:nw] ** 2, axis=0)) + 1e-300
@@ -680,7 +704,7 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
     Psi_f = scipy.signal.lfilter(bW, aW, Psi / scale, axis=0)
     Psi_af = scipy.signal.lfilter(bL, aL, Psi_a / scale_a, axis=0)
     Psi_s, Psi_as = Psi / scale, Psi_a / scale_a
-    cl = closed_loop(setup, mismatch)
+    cl = closed_loop(setup, mismatch, feedback_outputs=record)
     A, B, C, D = (np.asarray(m, dtype=float) for m in (cl.A, cl.B, cl.C, cl.D))
     ins = list(cl.input_labels)
     outs = list(cl.output_labels)
@@ -726,6 +750,10 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
     Ceps = C[o_eps + [o_epa]]
     Deps_ff, Deps_ex = Dff[o_eps + [o_epa]], DexU[:, o_eps + [o_epa]]
     Crep, Drep_ff = C[o_rep], Dff[o_rep]
+    if record:
+        o_rec = [outs.index(x) for x in (*MEAS, *(f"{a}_fb" for a in AVIS_INPUTS), "F_a_fb")]
+        Crec, Drec_ff = C[o_rec], Dff[o_rec]
+        rec = np.zeros((n, len(o_rec)))
     diverged, stopped = False, None
     u = np.zeros(4)
     # modified filtered error: H (W or L) applied to the feedforward actually sent, so that the
@@ -741,6 +769,8 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
         u[3] = was @ Psi_as[k]
         eps = Ceps @ x + Deps_ff @ u + Deps_ex[k]
         eps_log[k] = eps
+        if record:
+            rec[k] = Crec @ x + Drec_ff @ u + DexU[k, o_rec]
         if modified and k:
             eps = eps.copy()
             eps[:3] += Ws @ Psi_f[k - 1] - hu_prev[:3]
@@ -782,6 +812,12 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
     e_first = np.sqrt(np.mean(eps_log[:sec] ** 2, axis=0))
     e_last = np.sqrt(np.mean(eps_log[max(0, last - sec):last] ** 2, axis=0)) if last else e_first
     names = ["theta_ddot_true", "x1_ddot_true", "z1_ddot_true", "theta_ddot", "e_true"]
+    recorded = None
+    if record:
+        errors = rec[:last].copy()
+        errors[:, 3] = ref["r"][:last] - errors[:, 3]  # the PID's input e = r - delta_x (measured)
+        recorded = {"inputs": np.column_stack([a0_meas, ref["r_avg"], ref["r_dot"], ref["r_ddot"]])[:last],
+                    "errors": errors, "basis_scale": scale.copy(), "stage_basis_scale": scale_a.copy()}
     run = FeAFRun(
         t=t[:last], W_history=W_hist[:keep] / scale, wa_history=wa_hist[:keep] / scale_a,
         t_history=t[::save_every][:keep], W_final=Ws / scale, wa_final=was / scale_a,
@@ -789,7 +825,7 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
         eps_rms={"first_s": e_first, "last_s": e_last},
         outputs={**{nm: rep[:keep, i] for i, nm in enumerate(names)},
                  **{f"eps_{c}": eps_log[:last:save_every, i] for i, c in enumerate(("x", "z", "M", "a"))}},
-        diverged=diverged, stopped_at=stopped, law=law,
+        diverged=diverged, stopped_at=stopped, law=law, recorded=recorded,
         settings={"law": law, "structure": structure, "warmup_s": warmup_s, "modified": modified, "mu": mu, "mu_stage": mu if mu_stage is None else mu_stage, "lam": lam, "p0": p0,
                   "q": q, "r": r, "duration_s": duration_s, "seed": seed, "divergence_factor": divergence_factor,
                   "basis_scale": scale.tolist(), "stage_basis_scale": scale_a.tolist(),
@@ -893,7 +929,7 @@ def noisy_spectra(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, *, mismatch: 
     floor of that estimate), and the stage error statistics."""
     mismatch = Mismatch.seed_test(setup.model) if mismatch is None else mismatch
     noise = Noise() if noise is None else noise
-    T, fs, n, t, ref, a0, nse, Psi, Psi_a = _scenario_signals(setup, duration_s, seed, noise)
+    T, fs, n, t, ref, a0, nse, Psi, Psi_a, _ = _scenario_signals(setup, duration_s, seed, noise)
     nperseg = nperseg or int(fs)  # 1 Hz resolution
     out = {}
     for label, fb, Wuse in (("passive", False, np.zeros_like(W)), ("active", True, W), ("noise_only", True, W)):
@@ -972,3 +1008,124 @@ def converged_controller(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, rig_id
                       inputs=tuple(Signal(nm, u) for nm, u in zip(in_names, in_units)),
                       outputs=tuple(Signal(nm, u) for nm, u in zip(out_names, out_units)),
                       figures=dict(figures or {}))
+
+
+# --------------------------------------------------------------------------------------
+# the controller file's adaptation section (run on line by avis_design.runtime.adaptive)
+# --------------------------------------------------------------------------------------
+ERROR_INPUTS = ("x1_ddot", "z1_ddot", "theta_ddot", "e_delta_x", "F_x_fb", "F_z_fb", "M_fb", "F_a_fb")
+
+
+def _ss_section(A, B, C, D) -> dict:
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (A, B, C, D))
+    nx = A.shape[0]
+    return {"nx": int(nx), "A": A.reshape(nx, nx).tolist(), "B": B.reshape(nx, -1).tolist(),
+            "C": C.reshape(-1, nx).tolist(), "D": D.tolist()}
+
+
+def basis_filter_ss(setup: FeAFSetup) -> tuple[np.ndarray, ...]:
+    """The basis functions as one discrete state space (A, B, C, D): inputs the measured floor
+    accelerations and r (hold-interval average), r', r''; outputs Psi (``basis_names``) then
+    Psi_a (``stage_basis_names``).  Per floor axis the two weak integrators of eq. (17)
+    (``wi_filter``, Tustin) in cascade, realised in direct form II transposed like
+    ``scipy.signal.lfilter``: states s1 (v-hat filter), s2 (x-hat filter)."""
+    (b0, b1), (_, a1) = (np.asarray(c, dtype=float) for c in setup.wi_filter)
+    floor = setup.model.floor_inputs
+    nf = len(floor)
+    ref_names = ("r", "r_dot", "r_ddot")
+    g = b1 - a1 * b0
+    A1 = np.array([[-a1, 0.0], [g, -a1]])       # v = s1 + b0 a;  x = b0 v + s2
+    B1 = np.array([[g], [b0 * g]])
+    Cv, Dv = np.array([1.0, 0.0]), b0
+    Cx, Dx = np.array([b0, 1.0]), b0 * b0
+    A = np.kron(np.eye(nf), A1)
+    B = np.hstack([np.kron(np.eye(nf), B1), np.zeros((2 * nf, 3))])
+    names = [*setup.basis_names, *setup.stage_basis_names]
+    C = np.zeros((len(names), 2 * nf))
+    D = np.zeros((len(names), nf + 3))
+    for i, name in enumerate(names):
+        if name.endswith("_dot_hat"):
+            j = floor.index(name[:-8])
+            C[i, 2 * j:2 * j + 2], D[i, j] = Cv, Dv
+        elif name.endswith("_hat"):
+            j = floor.index(name[:-4])
+            C[i, 2 * j:2 * j + 2], D[i, j] = Cx, Dx
+        else:
+            D[i, nf + ref_names.index(name)] = 1.0
+    return A, B, C, D
+
+
+def error_filter_ss(setup: FeAFSetup) -> tuple[np.ndarray, ...]:
+    """The filtered-error models S^-1 (eqs. 24, 28) as one discrete state space: inputs
+    :data:`ERROR_INPUTS` (measured accelerations, e = r - delta_x, skyhook and PID commands),
+    outputs the raw filtered errors [eps_x, eps_z, eps_M, eps_a] = [G~_i^-1 a - z^-1 W u_sky,
+    w_L^2 G~_a^-1 e + z^-1 L u_pid] -- the signals :func:`closed_loop` outputs as
+    ``epsi_*``/``eps_a``, here as a stand-alone filter of measured signals."""
+    T = setup.T
+    Wd = _diag_filter_ss(np.r_[0.0, setup.W_filter[0]], np.r_[setup.W_filter[1], 0.0], 3, T, list("abc"), list("abc"), "W")
+    Ld = _diag_filter_ss(np.r_[0.0, setup.L_filter[0]], np.r_[setup.L_filter[1], 0.0], 1, T, ["a"], ["a"], "L")
+    blocks = [(setup.Gi_inv, 1.0, 0), (setup.Ga_inv, 1.0, 3), (Wd, -1.0, 0), (Ld, 1.0, 3)]
+    mats = [tuple(np.asarray(m, dtype=float) for m in (s.A, s.B, s.C, s.D)) for s, _, _ in blocks]
+    # W and L in observable (transposed) form, i.e. direct form II transposed: the controllable
+    # form's states are the input through 1/a(z) (two poles near z = 1: 1e3 x the output), and
+    # the filtered error would be a small difference of large terms (measured: 70x cancellation)
+    mats[2:] = [(A_.T, C_.T, B_.T, D_.T) for A_, B_, C_, D_ in mats[2:]]
+    nx = sum(m[0].shape[0] for m in mats)
+    A, B = np.zeros((nx, nx)), np.zeros((nx, 8))
+    C, D = np.zeros((4, nx)), np.zeros((4, 8))
+    ox, ou = 0, 0
+    for (Ab, Bb, Cb, Db), (_, sign, oy) in zip(mats, blocks):
+        n, m, p = Ab.shape[0], Bb.shape[1], Cb.shape[0]
+        A[ox:ox + n, ox:ox + n] = Ab
+        B[ox:ox + n, ou:ou + m] = Bb
+        C[oy:oy + p, ox:ox + n] = sign * Cb
+        D[oy:oy + p, ou:ou + m] = sign * Db
+        ox, ou = ox + n, ou + m
+    return A, B, C, D
+
+
+def adaptation_section(setup: FeAFSetup, run: FeAFRun, W_init: np.ndarray | None = None,
+                       wa_init: np.ndarray | None = None) -> dict:
+    """The controller file's ``adaptation`` entry (kind ``"feaf"``) for continuing ``run`` on line.
+
+    Holds the basis filters (:func:`basis_filter_ss`), the S^-1 models
+    (:func:`error_filter_ss`), per loop ("avis": outputs F_x, F_z, M over Psi; "stage": F_a
+    over Psi_a) the basis scaling of ``run``, the initial weights (physical units; default
+    the converged weights of ``run``), the adapted-weight mask, the regressor filter (W or L),
+    the error sign (the stage error e = r - delta enters with -1, eq. 26 with u = +Psi w) and
+    the step size; plus the gain law and its parameters, warm-up, modified error and the
+    divergence bound, all as :func:`adapt` used them.  Schema: docs/controller_file.md.
+    """
+    st = run.settings
+    W = run.W_converged if W_init is None else np.asarray(W_init, dtype=float)
+    wa = run.wa_converged if wa_init is None else np.asarray(wa_init, dtype=float)
+    model = setup.model
+    n_psi = len(setup.basis_names)
+    mask = structure_mask(setup, st["structure"])
+    units = {a: model.input_units[model.inputs.index(a)] for a in (*AVIS_INPUTS, STAGE_INPUT)}
+    err_units = ["m/s^2", "m/s^2", "rad/s^2", "m", *(units[a] for a in AVIS_INPUTS), units[STAGE_INPUT]]
+    filt = lambda ba: {"b": [float(x) for x in ba[0]], "a": [float(x) for x in ba[1]]}  # noqa: E731
+    groups = [
+        {"name": "avis", "outputs": [0, 1, 2], "basis": list(range(n_psi)), "basis_names": list(setup.basis_names),
+         "basis_scale": [float(x) for x in st["basis_scale"]], "initial_weights": W.tolist(),
+         "adapt_mask": mask.tolist(), "error_sign": 1.0, "regressor_filter": filt(setup.W_filter),
+         "mu": float(st["mu"])},
+        {"name": "stage", "outputs": [3], "basis": list(range(n_psi, n_psi + len(setup.stage_basis_names))),
+         "basis_names": list(setup.stage_basis_names), "basis_scale": [float(x) for x in st["stage_basis_scale"]],
+         "initial_weights": [wa.tolist()], "adapt_mask": [[True] * len(setup.stage_basis_names)],
+         "error_sign": -1.0, "regressor_filter": filt(setup.L_filter), "mu": float(st["mu_stage"])},
+    ]
+    return {
+        "kind": "feaf",
+        "fs_hz": float(setup.fs_hz),
+        "law": st["law"],
+        "law_parameters": {"lam": float(st["lam"]), "p0": float(st["p0"]), "q": float(st["q"]), "r": float(st["r"])},
+        "modified_error": bool(st["modified"]),
+        "warmup_samples": max(1, int(round(st["warmup_s"] * setup.fs_hz))),
+        "divergence_factor": float(st["divergence_factor"]),
+        "error_names": list(ERROR_INPUTS),
+        "error_units": err_units,
+        "basis_filter": _ss_section(*basis_filter_ss(setup)),
+        "error_filter": _ss_section(*error_filter_ss(setup)),
+        "groups": groups,
+    }

@@ -5,13 +5,18 @@ eqs. 18-28) on the simulated rig with the seed-test mismatch (AVIS actuator cons
 -10 %, stage mass +5 %), floor and sensor noise, then freezes the weights (averaged over
 the last second) into a :class:`~avis_design.controller.Controller`: inputs floor
 accelerations and the reference (r, r', r''), outputs the feedforward forces
-F_x, F_z, M, F_a.  The adaptation set-up (step sizes, basis, initial and converged
-weights, the S^-1 models) is stored in ``figures`` and so lands in the controller file's
-metadata.  The closed-loop check is the skyhook + PID loop the feedforward runs on (the
+F_x, F_z, M, F_a.  The Controller carries the on-line adaptation set-up
+(:func:`avis_design.adaptive.feaf.adaptation_section`: basis filters, S^-1 models, step
+sizes, law, basis scaling, limits, initial weights = the converged ones) in
+``Controller.adaptation``, which the exporter writes to the controller file's validated
+``adaptation`` section (format version 2) for the Python and C runtimes to keep adapting;
+a summary of the set-up stays in ``figures``.  The closed-loop check is the skyhook + PID loop the feedforward runs on (the
 feedforward itself adds no poles besides its weak integrators).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -45,6 +50,7 @@ def stage_feaf(rig: Rig, *, fs_hz: float = 5000.0, duration_s: float = 8.0, law:
         "filtered_error_rms_last_s": run.eps_rms["last_s"].tolist(),
     }
     ctrl = feaf.converged_controller(setup, run.W_converged, run.wa_converged, rig.id, figures)
+    ctrl = dataclasses.replace(ctrl, adaptation=feaf.adaptation_section(setup, run))
     model, plant = _stage_plant(rig)
     sky = skyhook(model, axes=("x1", "z1", "theta"), actuators=("F_x", "F_z", "M"))
     pid = stage_pid(rig).controller

@@ -6,8 +6,16 @@
   copies of the coefficients (``<PREFIX>_A_F32``...) for the float runtime.  Doubles are
   written with ``repr`` (shortest round-trip), floats with 9 significant digits: both
   reproduce the exact binary values a C99 compiler reads.
+  A document with an ``adaptation`` section (format 2) adds its tables as ``<PREFIX>_AD_*``:
+  for ``"feaf"`` the basis and error filters, the loops' indices, scales, initial weights,
+  masks, signs, step sizes and regressor filters, and the initializer macro
+  ``<PREFIX>_AD_CONFIG`` of ``avis_feaf_config_t`` (``avis_adaptive.h``) with the work size
+  ``<PREFIX>_AD_WORK``; for ``"fxlms"`` the sizes, step sizes, W, V weights and the
+  ``avis_fxlms_config_t`` initializer ``<PREFIX>_AD_CONFIG`` (fixed-V FxLMS).
 * MATLAB ``.mat`` (v5): ``scipy.io.savemat``.
 * NumPy ``.npz``: ``numpy.savez`` (strings as unicode arrays: loadable without pickle).
+  Both carry ``adaptation_kind``, ``adaptation_json`` (the section as canonical JSON) and its
+  numeric arrays as ``ad_*`` (:func:`adaptation_arrays`).
 
 Every writer is atomic and refuses to overwrite without ``force`` (see
 :func:`avis_design.export.jsonfile.atomic_write`).
@@ -21,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from avis_design.export.jsonfile import FORMAT, atomic_write
+from avis_design.export.jsonfile import FORMAT, atomic_write, canonical_json
 
 
 def c_identifier(name: str) -> str:
@@ -149,8 +157,107 @@ def render_header(document: dict, prefix: str) -> str:
         lines.append(_array("float", f"{P}_{k}_F32", mats[k], _flit))
     if sos is not None:
         lines.append(_array("float", f"{P}_SOS_F32", sos_flat, _flit))
-    lines += ["#endif", "", f"#endif /* {guard} */", ""]
+    lines += ["#endif", ""]
+    if document.get("adaptation") is not None:
+        lines += _adaptation_header(document["adaptation"], P, nu, ny)
+    lines += [f"#endif /* {guard} */", ""]
     return "\n".join(lines)
+
+
+def _int_array(ctype: str, name: str, values: list) -> str:
+    if not values:
+        return f"static const {ctype} {name}[1] = {{0}}; /* empty: size 0 */"
+    return f"static const {ctype} {name}[{len(values)}] = {{{', '.join(str(int(v)) for v in values)}}};"
+
+
+def _adaptation_header(ad: dict, P: str, nu: int, ny: int) -> list[str]:
+    """The ``adaptation`` section as C tables (see the module docstring)."""
+    Q = f"{P}_AD"
+    kind = ad["kind"]
+    out = ["/* ---- on-line adaptation (controller file section 'adaptation'), run with avis_adaptive.h ---- */",
+           f"#define {Q}_KIND_{kind.upper()} 1",
+           f"#define {Q}_FS_HZ {_dlit(ad['fs_hz'])}"]
+    names = lambda key: ", ".join(_c_string(x) for x in ad[key])  # noqa: E731
+    ne = len(ad["error_names"])
+    out += [f"#define {Q}_NE {ne}",
+            f"static const char *const {Q}_ERROR_NAMES[{ne}] = {{{names('error_names')}}};",
+            f"static const char *const {Q}_ERROR_UNITS[{ne}] = {{{names('error_units')}}};"]
+    if kind == "fxlms":
+        for key in ("n_ref", "n_act", "n_err", "n_w", "n_v", "n_h"):
+            out.append(f"#define {Q}_{key.upper()} {int(ad[key])}")
+        for key in ("mu_w", "mu_v", "aux_std", "leak", "eps"):
+            out.append(f"#define {Q}_{key.upper()} {_dlit(ad[key])}")
+        out.append(f"#define {Q}_NORMALIZED {int(bool(ad['normalized']))}")
+        out.append(f"#define {Q}_ADAPTING {int(bool(ad['adapting']))}")
+        fixed_v = float(ad["aux_std"]) == 0.0 and int(ad["n_h"]) == 0
+        out.append(f"#define {Q}_C_SUPPORTED {int(fixed_v)} /* avis_fxlms_step: fixed V, no probe noise (aux_std = 0, n_h = 0) */")
+        nh = max(int(ad["n_w"]), int(ad["n_v"]))
+        work = ad["n_act"] * ad["n_ref"] * ad["n_w"] + ad["n_ref"] * nh + ad["n_err"] * ad["n_act"] * ad["n_ref"] * ad["n_w"]
+        out.append(f"#define {Q}_WORK {int(work)} /* doubles of caller-owned work for avis_fxlms_init */")
+        out.append("/* W[m][r][j] (n_act x n_ref x n_w) and V[i][m][j] (n_err x n_act x n_v), row-major */")
+        out.append(_array("double", f"{Q}_W", [float(x) for x in np.ravel(ad["W"])], _dlit))
+        out.append(_array("double", f"{Q}_V", [float(x) for x in np.ravel(ad["V"])], _dlit))
+        out.append(f"#define {Q}_CONFIG {{ {Q}_N_REF, {Q}_N_ACT, {Q}_N_ERR, {Q}_N_W, {Q}_N_V, {Q}_MU_W, {Q}_LEAK, "
+                   f"{Q}_EPS, {Q}_NORMALIZED, {Q}_ADAPTING, {Q}_W, {Q}_V }}")
+        return out + [""]
+    bf, ef = ad["basis_filter"], ad["error_filter"]
+    nb = len(bf["D"])
+    groups = ad["groups"]
+    nout = [len(g["outputs"]) for g in groups]
+    nbas = [len(g["basis"]) for g in groups]
+    no, nbt, nw = sum(nout), sum(nbas), sum(a * b for a, b in zip(nout, nbas))
+    work = 2 * bf["nx"] + 2 * ef["nx"] + nb + ny + 4 * nbt + 5 * no + 2 * nw
+    pad = lambda c: [float(x) for x in c] + [0.0] * (3 - len(c))  # noqa: E731
+    out += [f"#define {Q}_LAW_{ad['law'].upper()} 1",
+            f"#define {Q}_C_SUPPORTED {int(ad['law'] == 'nlms')} /* avis_adaptive.h implements the NLMS law */",
+            f"#define {Q}_NB {nb}", f"#define {Q}_NXB {int(bf['nx'])}", f"#define {Q}_NXE {int(ef['nx'])}",
+            f"#define {Q}_NLOOPS {len(groups)}", f"#define {Q}_WARMUP {int(ad['warmup_samples'])}",
+            f"#define {Q}_MODIFIED {int(bool(ad['modified_error']))}",
+            f"#define {Q}_DIVERGENCE_FACTOR {_dlit(ad['divergence_factor'])}",
+            f"#define {Q}_NW {nw}", f"#define {Q}_WORK {work} /* doubles of caller-owned work */"]
+    for tag, ss in (("BASIS", bf), ("ERR", ef)):
+        for k in "ABCD":
+            out.append(_array("double", f"{Q}_{tag}_{k}", _flat(ss[k]), _dlit))
+    cat = lambda key: [x for g in groups for x in (g[key] if not isinstance(g[key][0], list) else sum(g[key], []))]  # noqa: E731
+    out += [_int_array("int", f"{Q}_LOOP_NOUT", nout), _int_array("int", f"{Q}_LOOP_NBASIS", nbas),
+            _int_array("int", f"{Q}_LOOP_OUTPUTS", cat("outputs")), _int_array("int", f"{Q}_LOOP_BASIS", cat("basis")),
+            _array("double", f"{Q}_LOOP_SCALE", [float(x) for x in cat("basis_scale")], _dlit),
+            _array("double", f"{Q}_LOOP_W0", [float(x) for x in cat("initial_weights")], _dlit),
+            _int_array("unsigned char", f"{Q}_LOOP_MASK", [int(bool(x)) for x in cat("adapt_mask")]),
+            _array("double", f"{Q}_LOOP_SIGN", [float(g["error_sign"]) for g in groups], _dlit),
+            _array("double", f"{Q}_LOOP_MU", [float(g["mu"]) for g in groups], _dlit),
+            _array("double", f"{Q}_LOOP_HB", [x for g in groups for x in pad(g["regressor_filter"]["b"])], _dlit),
+            _array("double", f"{Q}_LOOP_HA", [x for g in groups for x in pad(g["regressor_filter"]["a"])], _dlit),
+            f"#define {Q}_CONFIG {{ {nu}, {ny}, {Q}_NE, {Q}_NB, {Q}_NXB, {Q}_NXE, \\",
+            f"    {Q}_BASIS_A, {Q}_BASIS_B, {Q}_BASIS_C, {Q}_BASIS_D, {Q}_ERR_A, {Q}_ERR_B, {Q}_ERR_C, {Q}_ERR_D, \\",
+            f"    {Q}_NLOOPS, {Q}_WARMUP, {Q}_MODIFIED, {Q}_DIVERGENCE_FACTOR, {Q}_LOOP_NOUT, {Q}_LOOP_NBASIS, \\",
+            f"    {Q}_LOOP_OUTPUTS, {Q}_LOOP_BASIS, {Q}_LOOP_SCALE, {Q}_LOOP_W0, {Q}_LOOP_MASK, {Q}_LOOP_SIGN, \\",
+            f"    {Q}_LOOP_MU, {Q}_LOOP_HB, {Q}_LOOP_HA }}", ""]
+    return out
+
+
+def adaptation_arrays(ad: dict) -> dict[str, np.ndarray]:
+    """Numeric arrays of an adaptation section for .mat/.npz (``ad_*``), plus kind and JSON text."""
+    out = {"adaptation_kind": np.array(ad["kind"]), "adaptation_json": np.array(canonical_json(ad))}
+    if ad["kind"] == "fxlms":
+        out["ad_W"] = np.array(ad["W"], dtype=float)
+        out["ad_V"] = np.array(ad["V"], dtype=float)
+        return out
+    for tag, key in (("basis", "basis_filter"), ("err", "error_filter")):
+        ss = ad[key]
+        nx, ny = int(ss["nx"]), len(ss["D"])
+        D = np.array(ss["D"], dtype=float).reshape(ny, -1)
+        out[f"ad_{tag}_A"] = np.array(ss["A"], dtype=float).reshape(nx, nx)
+        out[f"ad_{tag}_B"] = np.array(ss["B"], dtype=float).reshape(nx, D.shape[1])
+        out[f"ad_{tag}_C"] = np.array(ss["C"], dtype=float).reshape(ny, nx)
+        out[f"ad_{tag}_D"] = D
+    for i, g in enumerate(ad["groups"]):
+        out[f"ad_loop{i}_outputs"] = np.array(g["outputs"], dtype=np.int64)
+        out[f"ad_loop{i}_basis"] = np.array(g["basis"], dtype=np.int64)
+        out[f"ad_loop{i}_scale"] = np.array(g["basis_scale"], dtype=float)
+        out[f"ad_loop{i}_initial_weights"] = np.array(g["initial_weights"], dtype=float)
+        out[f"ad_loop{i}_mask"] = np.array(g["adapt_mask"], dtype=bool)
+    return out
 
 
 def array_dict(document: dict) -> dict[str, np.ndarray]:
@@ -181,6 +288,8 @@ def array_dict(document: dict) -> dict[str, np.ndarray]:
         out["sos_io"] = np.array([[ch["input"], ch["output"]] for ch in sos], dtype=np.int64)
         for c, ch in enumerate(sos):
             out[f"sos_{c}"] = np.array(ch["sections"], dtype=float)
+    if document.get("adaptation") is not None:
+        out.update(adaptation_arrays(document["adaptation"]))
     return out
 
 

@@ -1,4 +1,8 @@
-"""The JSON controller file (schema version 1, see docs/controller_file.md): checksum, atomic write, loader.
+"""The JSON controller file (schema versions 1 and 2, see docs/controller_file.md): checksum, atomic write, loader.
+
+Version 2 adds the optional ``adaptation`` section (on-line adaptive feedforward: kinds
+``"feaf"`` and ``"fxlms"``, validated by :func:`validate_adaptation`); the writer stamps 2 only
+on files that carry one, so fixed controllers stay version-1 files that older readers load.
 
 Only the standard library (json, hashlib, tempfile, os) and numpy are used here; this module
 is also what :mod:`avis_design.runtime` loads files through.
@@ -26,12 +30,15 @@ from typing import Any, Callable
 import numpy as np
 
 FORMAT = "avis_design.controller"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2            # newest schema this module writes and reads
+READ_VERSIONS = (1, 2)        # version 1: no adaptation section
 REALIZATIONS = ("ss", "sos")
+ADAPTATION_KINDS = ("feaf", "fxlms")
+FEAF_LAWS = ("nlms", "rls", "kalman")
 
 
 class ControllerFileError(ValueError):
-    """A controller file that is not a valid schema-version-1 file; names the file and the field."""
+    """A controller file that is not a valid controller file; names the file and the field."""
 
     def __init__(self, path, field: str, message: str):
         self.path = Path(path)
@@ -140,6 +147,7 @@ class ControllerFile:
     checks: dict
     document: dict = field(repr=False)
     continuous: tuple | None = None  # (A, B, C, D) of the design before discretisation, if known
+    adaptation: dict | None = None  # the validated adaptation section (JSON values), version 2 only
 
     def continuous_sys(self):
         """The continuous design as a control.StateSpace, or None (controller given discrete)."""
@@ -189,6 +197,7 @@ class ControllerFile:
             inputs=tuple(sig(d) for d in md["inputs"]),
             outputs=tuple(sig(d) for d in md["outputs"]),
             figures=dict(md["figures"]),
+            adaptation=None if self.adaptation is None else json.loads(json.dumps(self.adaptation)),
         )
 
 
@@ -214,6 +223,57 @@ class _Validator:
         if not math.isfinite(value):
             self.fail(name, "must be finite")
         return float(value)
+
+    def positive(self, obj: dict, key: str, where: str, *, allow_zero: bool = False) -> float:
+        name = f"{where}.{key}"
+        x = self.number(self.get(obj, key, where, (int, float), "a number"), name)
+        if x < 0 or (x == 0 and not allow_zero):
+            self.fail(name, f"must be {'>= 0' if allow_zero else 'positive'}, got {x!r}")
+        return x
+
+    def names(self, obj: dict, key: str, where: str, n: int | None = None) -> list:
+        lst = self.get(obj, key, where, list, "a list of strings")
+        if not lst or not all(isinstance(x, str) for x in lst):
+            self.fail(f"{where}.{key}", "must be a non-empty list of strings")
+        if n is not None and len(lst) != n:
+            self.fail(f"{where}.{key}", f"must hold {n} names, got {len(lst)}")
+        return lst
+
+    def indices(self, obj: dict, key: str, where: str, limit: int) -> list:
+        lst = self.get(obj, key, where, list, "a list of integers")
+        if not lst:
+            self.fail(f"{where}.{key}", "must not be empty")
+        for i, x in enumerate(lst):
+            if isinstance(x, bool) or not isinstance(x, int) or not 0 <= x < limit:
+                self.fail(f"{where}.{key}[{i}]", f"must be an integer in 0..{limit - 1}, got {x!r}")
+        if len(set(lst)) != len(lst):
+            self.fail(f"{where}.{key}", "indices must be distinct")
+        return lst
+
+    def tensor(self, value, name: str, shape: tuple) -> np.ndarray:
+        """Nested lists of finite numbers of exactly ``shape``."""
+        if not shape:
+            return np.asarray(self.number(value, name))
+        if not isinstance(value, list) or len(value) != shape[0]:
+            got = len(value) if isinstance(value, list) else type(value).__name__
+            self.fail(name, f"must be a list of {shape[0]} entries (shape {shape}), got {got}")
+        return np.array([self.tensor(x, f"{name}[{i}]", shape[1:]) for i, x in enumerate(value)]).reshape(shape)
+
+    def statespace(self, obj: dict, key: str, where: str, nu: int, ny: int | None) -> tuple:
+        """A discrete state space {nx, A, B, C, D}; ``ny=None``: any number of outputs (>= 1)."""
+        where = f"{where}.{key}"
+        ss = self.get(obj, key, where.rsplit(".", 1)[0], dict, "an object")
+        nx = self.get(ss, "nx", where, int, "an integer")
+        if nx < 0:
+            self.fail(f"{where}.nx", "must be >= 0")
+        if ny is None:
+            D = self.get(ss, "D", where, list, "a list")
+            ny = len(D)
+            if ny < 1:
+                self.fail(f"{where}.D", "must have at least one row")
+        shapes = {"A": (nx, nx), "B": (nx, nu), "C": (ny, nx), "D": (ny, nu)}
+        return tuple(self.matrix(self.get(ss, k, where, list, "a list"), f"{where}.{k}", r, c)
+                     for k, (r, c) in shapes.items())
 
     def matrix(self, value, name: str, rows: int, cols: int) -> np.ndarray:
         if not isinstance(value, list) or len(value) != rows:
@@ -259,9 +319,9 @@ def read_json(path) -> ControllerFile:
     if fmt != FORMAT:
         v.fail("format", f"expected {FORMAT!r}, got {fmt!r}")
     version = v.get(doc, "format_version", "", int, "an integer")
-    if version != FORMAT_VERSION:
+    if version not in READ_VERSIONS:
         newer = " (written by a newer avis_design?)" if version > FORMAT_VERSION else ""
-        v.fail("format_version", f"unsupported version {version}{newer}; this reader understands {FORMAT_VERSION}")
+        v.fail("format_version", f"unsupported version {version}{newer}; this reader understands {READ_VERSIONS}")
     sha = v.get(doc, "sha256", "", str, "a hex string")
 
     md = v.get(doc, "metadata", "", dict, "an object")
@@ -356,6 +416,12 @@ def read_json(path) -> ControllerFile:
     checks = v.get(doc, "checks", "", dict, "an object")
     v.get(checks, "stability", "checks", dict, "an object")
 
+    adaptation = doc.get("adaptation")
+    if adaptation is not None:
+        if version < 2:
+            v.fail("adaptation", f"needs format_version 2, the file says {version}")
+        validate_adaptation(adaptation, nu=nu, ny=ny, fs_hz=fs, path=path)
+
     actual = payload_sha256(doc)
     if sha.lower() != actual:
         v.fail("sha256", f"checksum mismatch: file says {sha}, content hashes to {actual} (file modified or corrupted)")
@@ -372,4 +438,121 @@ def read_json(path) -> ControllerFile:
         checks=checks,
         document=doc,
         continuous=continuous,
+        adaptation=adaptation,
     )
+
+
+def validate_adaptation(section, *, nu: int, ny: int, fs_hz: float, path="(adaptation)") -> dict:
+    """Check an ``adaptation`` section against the controller's nu inputs, ny outputs and fs.
+
+    ``"feaf"``: gain law and parameters, basis filter (nu inputs -> n_basis), error filter
+    (n_err error inputs -> ny raw filtered errors), loops (outputs, basis indices, positive
+    scales, initial weights and mask shapes, error sign +-1, regressor filter with a0 = 1,
+    step size mu > 0).  ``"fxlms"``: the :meth:`FxLMS.state_dict` keys with shapes
+    W (n_act, n_ref, n_w), V (n_err, n_act, n_v), H (n_err, n_ref, n_h), n_ref = nu,
+    n_act = ny, the signal-name lists.  All numbers finite.  Raises
+    :class:`ControllerFileError` naming the field (``adaptation.groups[1].mu``).
+    Returns ``section`` unchanged.
+    """
+    v = _Validator(Path(path))
+    w = "adaptation"
+    if not isinstance(section, dict):
+        v.fail(w, "must be an object or null")
+    kind = v.get(section, "kind", w, str, "a string")
+    if kind not in ADAPTATION_KINDS:
+        v.fail(f"{w}.kind", f"unknown adaptation kind {kind!r}; one of {ADAPTATION_KINDS}")
+    fs = v.positive(section, "fs_hz", w)
+    if not math.isclose(fs, fs_hz, rel_tol=1e-12):
+        v.fail(f"{w}.fs_hz", f"{fs!r} differs from metadata.sample_rate_hz = {fs_hz!r}")
+    if kind == "fxlms":
+        _validate_fxlms(v, section, nu, ny)
+        return section
+    law = v.get(section, "law", w, str, "a string")
+    if law not in FEAF_LAWS:
+        v.fail(f"{w}.law", f"unknown gain law {law!r}; one of {FEAF_LAWS}")
+    lp = v.get(section, "law_parameters", w, dict, "an object")
+    lam = v.positive(lp, "lam", f"{w}.law_parameters")
+    if lam > 1:
+        v.fail(f"{w}.law_parameters.lam", f"forgetting factor must be in (0, 1], got {lam!r}")
+    v.positive(lp, "p0", f"{w}.law_parameters")
+    v.positive(lp, "q", f"{w}.law_parameters", allow_zero=True)
+    v.positive(lp, "r", f"{w}.law_parameters")
+    v.get(section, "modified_error", w, bool, "a boolean")
+    if v.get(section, "warmup_samples", w, int, "an integer") < 0:
+        v.fail(f"{w}.warmup_samples", "must be >= 0")
+    v.positive(section, "divergence_factor", w)
+    err = v.names(section, "error_names", w)
+    v.names(section, "error_units", w, len(err))
+    basis = v.statespace(section, "basis_filter", w, nu, None)
+    nb = basis[3].shape[0]
+    v.statespace(section, "error_filter", w, len(err), ny)
+    groups = v.get(section, "groups", w, list, "a list")
+    if not groups:
+        v.fail(f"{w}.groups", "must hold at least one loop")
+    used: set = set()
+    for i, g in enumerate(groups):
+        gw = f"{w}.groups[{i}]"
+        if not isinstance(g, dict):
+            v.fail(gw, "must be an object")
+        v.get(g, "name", gw, str, "a string")
+        outs = v.indices(g, "outputs", gw, ny)
+        if used & set(outs):
+            v.fail(f"{gw}.outputs", f"output(s) {sorted(used & set(outs))} already driven by another loop")
+        used |= set(outs)
+        bas = v.indices(g, "basis", gw, nb)
+        if "basis_names" in g:
+            v.names(g, "basis_names", gw, len(bas))
+        scale = v.tensor(v.get(g, "basis_scale", gw, list, "a list"), f"{gw}.basis_scale", (len(bas),))
+        if np.any(scale <= 0):
+            v.fail(f"{gw}.basis_scale", "must be positive")
+        v.tensor(v.get(g, "initial_weights", gw, list, "a list"), f"{gw}.initial_weights", (len(outs), len(bas)))
+        mask = v.get(g, "adapt_mask", gw, list, "a list")
+        if len(mask) != len(outs) or any(not isinstance(r, list) or len(r) != len(bas) for r in mask):
+            v.fail(f"{gw}.adapt_mask", f"must be {len(outs)} rows of {len(bas)} booleans")
+        if not all(isinstance(x, bool) for r in mask for x in r):
+            v.fail(f"{gw}.adapt_mask", "entries must be booleans")
+        sign = v.number(v.get(g, "error_sign", gw, (int, float), "a number"), f"{gw}.error_sign")
+        if sign not in (1.0, -1.0):
+            v.fail(f"{gw}.error_sign", f"must be 1 or -1, got {sign!r}")
+        rf = v.get(g, "regressor_filter", gw, dict, "an object")
+        for key in ("b", "a"):
+            c = v.get(rf, key, f"{gw}.regressor_filter", list, "a list")
+            if not 1 <= len(c) <= 3:
+                v.fail(f"{gw}.regressor_filter.{key}", f"must hold 1 to 3 coefficients (a biquad), got {len(c)}")
+            c = v.tensor(c, f"{gw}.regressor_filter.{key}", (len(c),))
+            if key == "a" and c[0] != 1.0:
+                v.fail(f"{gw}.regressor_filter.a[0]", f"must be 1, got {c[0]!r}")
+        v.positive(g, "mu", gw)
+    return section
+
+
+def _validate_fxlms(v: _Validator, d: dict, nu: int, ny: int) -> None:
+    w = "adaptation"
+    n = {}
+    for key in ("n_ref", "n_act", "n_err", "n_w", "n_v", "n_h"):
+        n[key] = v.get(d, key, w, int, "an integer")
+        if n[key] < (0 if key == "n_h" else 1):
+            v.fail(f"{w}.{key}", f"must be >= {0 if key == 'n_h' else 1}, got {n[key]}")
+    if n["n_ref"] != nu:
+        v.fail(f"{w}.n_ref", f"is {n['n_ref']} but the controller has {nu} inputs (the references)")
+    if n["n_act"] != ny:
+        v.fail(f"{w}.n_act", f"is {n['n_act']} but the controller has {ny} outputs (the actuators)")
+    for key in ("mu_w", "mu_v", "aux_std", "leak", "mu_h", "eps"):
+        v.positive(d, key, w, allow_zero=True)
+    if d["leak"] >= 1:
+        v.fail(f"{w}.leak", f"must be in [0, 1), got {d['leak']!r}")
+    for key in ("normalized", "remove_aux", "adapting", "identifying"):
+        v.get(d, key, w, bool, "a boolean")
+    if "seed" not in d:
+        v.fail(f"{w}.seed", "required field is missing")
+    if d["seed"] is not None and (isinstance(d["seed"], bool) or not isinstance(d["seed"], int)):
+        v.fail(f"{w}.seed", f"must be an integer or null, got {type(d['seed']).__name__}")
+    v.tensor(v.get(d, "W", w, list, "a list"), f"{w}.W", (n["n_act"], n["n_ref"], n["n_w"]))
+    v.tensor(v.get(d, "V", w, list, "a list"), f"{w}.V", (n["n_err"], n["n_act"], n["n_v"]))
+    H = v.get(d, "H", w, list, "a list")
+    if n["n_h"] or H:
+        v.tensor(H, f"{w}.H", (n["n_err"], n["n_ref"], n["n_h"]))
+    v.names(d, "reference_names", w, n["n_ref"])
+    v.names(d, "actuator_names", w, n["n_act"])
+    v.names(d, "error_names", w, n["n_err"])
+    v.names(d, "error_units", w, n["n_err"])

@@ -5,6 +5,14 @@ Pipeline: :func:`~avis_design.export.discretize.discretize` (python-control / sc
 ``realization="sos"``, :func:`~avis_design.export.realization.sos_realization` ->
 :func:`~avis_design.export.checks.check_realization` -> JSON document (+ sha256) -> the
 requested formats, each written atomically.
+
+``Controller.adaptation`` (on-line adaptive feedforward set-up) is converted to JSON values,
+validated exactly as the reader does (:func:`~avis_design.export.jsonfile.validate_adaptation`,
+so a bad section fails before anything is written) and stored as the document's
+``adaptation`` section, covered by the sha256; such files are format version 2, all others 1.
+Exported at another rate than the section's ``fs_hz``, the fixed filter is written without
+the section (its filters are discrete at their rate): a ``UserWarning`` and an entry in
+``checks.warnings`` say so.
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,10 +33,10 @@ from avis_design.export.checks import FLOAT32_TOL, RESPONSE_TOL, check_realizati
 from avis_design.export.discretize import discretize
 from avis_design.export.jsonfile import (
     FORMAT,
-    FORMAT_VERSION,
     REALIZATIONS,
     overwrite_message,
     payload_sha256,
+    validate_adaptation,
     write_document,
 )
 from avis_design.export.realization import SOSRealization, StateSpaceRealization, sos_realization, ss_realization
@@ -185,13 +194,29 @@ def prepare(
                       "B": _matrix_list("continuous.B", Bc.reshape(nxc, reference.ninputs)),
                       "C": _matrix_list("continuous.C", Cc.reshape(reference.noutputs, nxc)),
                       "D": _matrix_list("continuous.D", Dc.reshape(reference.noutputs, reference.ninputs))}
+    adaptation = controller.adaptation
+    if adaptation is not None and isinstance(adaptation, dict) and isinstance(adaptation.get("fs_hz"), (int, float)) \
+            and not math.isclose(float(adaptation["fs_hz"]), fs, rel_tol=1e-12):
+        # the section's filters are discrete at its own rate: never resampled; the fixed filter
+        # is still exported (it is re-discretised), the omission is recorded in the file
+        msg = (f"adaptation section not written: it was set up at {float(adaptation['fs_hz']):g} Hz and the "
+               f"controller is exported at {fs:g} Hz (re-run the design with fs_hz={fs:g} to adapt on line)")
+        warnings.warn(msg, UserWarning, stacklevel=3)
+        report.setdefault("warnings", []).append(msg)
+        adaptation = None
     document = {
         "format": FORMAT,
-        "format_version": FORMAT_VERSION,
+        "format_version": 1,
         "metadata": metadata,
         "coefficients": {"state_space": coeffs_ss, "sos": coeffs_sos, "continuous": continuous},
         "checks": _jsonable(report, "checks"),
     }
+    if adaptation is not None:
+        section = _jsonable(dict(adaptation), "adaptation")
+        validate_adaptation(section, nu=controller.sys.ninputs, ny=controller.sys.noutputs, fs_hz=fs,
+                            path=f"(controller {controller.rig}/{controller.kind} adaptation)")
+        document["adaptation"] = section
+        document["format_version"] = 2  # the first version with an adaptation section
     document["sha256"] = payload_sha256(document)
     return Prepared(disc, ssr, sosr, report, document)
 

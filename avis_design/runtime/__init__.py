@@ -12,6 +12,12 @@ realisation named in the file's metadata, one sample at a time:
 Inputs and outputs are in the file's signal order and units (see ``input_names`` /
 ``input_units``); ``dt`` is the sample time in s.  The C runtime ``avis_runtime.h`` next to
 this file implements the same arithmetic; :func:`header_path` returns its location.
+
+A file with an ``adaptation`` section (format version 2) loads as an adaptive controller
+(:mod:`avis_design.runtime.adaptive`: :class:`~avis_design.runtime.adaptive.FeAFRuntime` or
+:class:`~avis_design.runtime.adaptive.FxLMSRuntime`, ``step(u, e=None)``); ``load(path,
+adaptive=False)`` gives the frozen filter of ``coefficients`` instead.  The C counterpart is
+``avis_adaptive.h`` (:func:`adaptive_header_path`).
 """
 
 from __future__ import annotations
@@ -20,12 +26,17 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["RuntimeController", "load", "header_path"]
+__all__ = ["RuntimeController", "load", "header_path", "adaptive_header_path"]
 
 
 def header_path() -> Path:
     """Path of the header-only C runtime ``avis_runtime.h``."""
     return Path(__file__).with_name("avis_runtime.h")
+
+
+def adaptive_header_path() -> Path:
+    """Path of the header-only C adaptation runtime ``avis_adaptive.h`` (includes avis_runtime.h)."""
+    return Path(__file__).with_name("avis_adaptive.h")
 
 
 class RuntimeController:
@@ -132,8 +143,19 @@ class RuntimeController:
         )
 
 
-def load(path) -> RuntimeController:
-    """Load a controller file (validated: schema, shapes, checksum) into a runtime."""
+def load(path, *, adaptive: bool = True, on_divergence: str = "stop"):
+    """Load a controller file (validated: schema, shapes, checksum) into a runtime.
+
+    With an ``adaptation`` section and ``adaptive`` (default) the adaptive runtime is returned
+    (``on_divergence``: ``"stop"`` freezes the weights with a warning, ``"raise"`` raises
+    :class:`~avis_design.runtime.adaptive.AdaptationDiverged`); otherwise a
+    :class:`RuntimeController` running the file's fixed coefficients.
+    """
     from avis_design.export.jsonfile import read_json
 
-    return RuntimeController(read_json(path))
+    file = read_json(path)
+    if adaptive and file.adaptation is not None:
+        from avis_design.runtime import adaptive as _adaptive
+
+        return _adaptive.make(file, on_divergence=on_divergence)
+    return RuntimeController(file)

@@ -1,0 +1,361 @@
+"""On-line adaptation in the Python runtime: FeAF (seed 000 eqs. 22-28) and FxLMS (seed 004).
+
+``avis_design.runtime.load(path)`` returns one of these when the controller file has an
+``adaptation`` section (docs/controller_file.md); both share the interface
+
+* ``step(u, e=None)``: output from the current weights for input ``u`` (the file's inputs, in
+  their units); with the error inputs ``e`` one adaptation update follows;
+* ``run(U, E=None)``: the same over records (n_samples x ninputs / x nerrors);
+* ``weights`` (physical units), ``reset()`` (initial weights, zero filter states),
+  ``adapting`` (set False to freeze the weights; outputs continue);
+* divergence (non-finite error or weights, or the weights leave the bound): the update that
+  diverged is discarded, ``adapting`` becomes False, ``diverged_at`` holds the sample index and
+  :class:`AdaptationDiverged` is raised (``on_divergence="raise"``) or a ``RuntimeWarning``
+  issued (``"stop"``, default) -- never NaN weights or outputs.
+
+FeAF (:class:`FeAFRuntime`, own code, numpy only).  Per sample k, exactly as
+:func:`avis_design.adaptive.feaf.adapt` does it:
+
+1. psi(k) = C_b x_b + D_b u(k), x_b <- A_b x_b + B_b u(k) (basis filters, weak integrators
+   of eq. 17 and the reference terms); per loop g scaled: psi_s = psi[basis_g] / scale_g;
+2. y_g(k) = W_g psi_s (W_g in scaled units = initial weights x scale);
+3. with e: eps_raw = C_e x_e + D_e e(k), x_e <- A_e x_e + B_e e(k) (S^-1 models, eqs. 24/28);
+   eps_g = sign_g eps_raw[outputs_g]; modified error (Bjarnason): eps_g += W_g psi_f(k-1) -
+   H_g(y_g)(k-1), H_g the regressor filter (W or L of feaf);
+4. H_g(y_g) advances with y_g(k);
+5. from sample ``warmup_samples`` on, per output row j over its adapted basis ix:
+   W_g[j, ix] -= eps_g[j] * gain(psi_f(k-1)[ix]) -- eps(k) holds u(k-1) (one-sample delay);
+   gain: NLMS mu psi / (delta + psi.psi), delta = len(ix); RLS / Kalman as feaf's ``_Law``;
+6. psi_f(k) = H_g(psi_s) (direct form II transposed, the order of ``scipy.signal.lfilter``).
+
+Divergence bound: sum_g |W_g - W_g(0)|_F > divergence_factor (sum_g |W_g(0)|_F + 1), scaled units.
+
+FxLMS (:class:`FxLMSRuntime`): wraps :meth:`avis_design.adaptive.fxlms.FxLMS.from_state_dict`
+(numpy); ``step(u, e)`` = ``command(u)`` + ``update(e)``, the aux probe noise restarts from the
+stored seed; ``step(u)`` without an error sample is the frozen FIR (no probe noise, no
+update), so replaying the file without sensors gives the exported filter exactly.
+Divergence: non-finite weights or error.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+__all__ = ["AdaptationDiverged", "FeAFRuntime", "FxLMSRuntime", "make"]
+
+
+class AdaptationDiverged(RuntimeError):
+    """The on-line adaptation diverged at sample ``sample`` (weights kept at their last finite values)."""
+
+    def __init__(self, message: str, sample: int):
+        super().__init__(message)
+        self.sample = sample
+
+
+class _Gain:
+    """Gain vector g = Gamma psi of one output row (same arithmetic as feaf._Law)."""
+
+    def __init__(self, kind: str, n: int, mu: float, lam: float, p0: float, q: float, r: float):
+        self.kind, self.n, self.mu, self.lam, self.p0, self.q, self.r = kind, n, mu, lam, p0, q, r
+        self.delta = float(n)
+        self.reset()
+
+    def reset(self) -> None:
+        self.P = self.p0 * np.eye(self.n)
+        self.p_max = self.p0 * self.n
+
+    def gain(self, psi: np.ndarray) -> np.ndarray:
+        if self.kind == "nlms":
+            return (self.mu / (self.delta + psi @ psi)) * psi
+        if self.kind == "rls":
+            Pp = self.P @ psi
+            g = Pp / (self.lam + psi @ Pp)
+            self.P = (self.P - np.outer(g, Pp)) / self.lam
+            tr = np.trace(self.P)
+            if tr > self.p_max:
+                self.P *= self.p_max / tr
+            return g
+        Pm = self.P + self.q * np.eye(self.P.shape[0]) if self.q else self.P
+        Pp = Pm @ psi
+        g = Pp / (self.r + psi @ Pp)
+        self.P = Pm - np.outer(g, Pp)
+        return g
+
+
+def _ss(d: dict):
+    nx = int(d["nx"])
+    A = np.asarray(d["A"], dtype=float).reshape(nx, nx)
+    D = np.atleast_2d(np.asarray(d["D"], dtype=float))
+    B = np.asarray(d["B"], dtype=float).reshape(nx, D.shape[1])
+    C = np.asarray(d["C"], dtype=float).reshape(D.shape[0], nx)
+    return A, B, C, D
+
+
+class _Group:
+    def __init__(self, g: dict, law: str, lp: dict):
+        self.name = g["name"]
+        self.outputs = np.asarray(g["outputs"], dtype=int)
+        self.basis = np.asarray(g["basis"], dtype=int)
+        self.scale = np.asarray(g["basis_scale"], dtype=float)
+        self.W_init = np.asarray(g["initial_weights"], dtype=float).reshape(len(self.outputs), len(self.basis))
+        self.mask = np.asarray(g["adapt_mask"], dtype=bool).reshape(self.W_init.shape)
+        self.sign = float(g["error_sign"])
+        self.mu = float(g["mu"])
+        b = np.zeros(3)
+        a = np.zeros(3)
+        fb, fa = g["regressor_filter"]["b"], g["regressor_filter"]["a"]
+        b[:len(fb)], a[:len(fa)] = fb, fa
+        self.hb, self.ha = b, a
+        self.rows = [np.flatnonzero(self.mask[j]) for j in range(self.mask.shape[0])]
+        self.laws = [_Gain(law, len(ix), self.mu, lp["lam"], lp["p0"], lp["q"], lp["r"]) if len(ix) else None
+                     for ix in self.rows]
+
+    def reset(self) -> None:
+        self.Ws = self.W_init * self.scale  # same product as feaf.adapt: bitwise the same start
+        self.Ws0 = self.Ws.copy()
+        npsi, ny = len(self.basis), len(self.outputs)
+        self.pz1, self.pz2, self.pf = np.zeros(npsi), np.zeros(npsi), np.zeros(npsi)
+        self.hz1, self.hz2, self.hu = np.zeros(ny), np.zeros(ny), np.zeros(ny)
+        for law in self.laws:
+            if law is not None:
+                law.reset()
+
+
+class FeAFRuntime:
+    """FeAF adaptive feedforward loaded from a controller file (see the module docstring)."""
+
+    kind = "feaf"
+
+    def __init__(self, file, section: dict | None = None, *, on_divergence: str = "stop"):
+        if on_divergence not in ("stop", "raise"):
+            raise ValueError(f"on_divergence must be 'stop' or 'raise', got {on_divergence!r}")
+        self.file = file
+        sec = file.adaptation if section is None else section
+        self.section = sec
+        md = file.metadata
+        self.on_divergence = on_divergence
+        self.fs_hz, self.dt = float(file.fs_hz), float(file.dt)
+        self.input_names = [s["name"] for s in md["inputs"]]
+        self.output_names = [s["name"] for s in md["outputs"]]
+        self.input_units = [s["unit"] for s in md["inputs"]]
+        self.output_units = [s["unit"] for s in md["outputs"]]
+        self.error_names, self.error_units = list(sec["error_names"]), list(sec["error_units"])
+        self.ninputs, self.noutputs, self.nerrors = len(self.input_names), len(self.output_names), len(self.error_names)
+        self.law = sec["law"]
+        lp = {k: float(v) for k, v in sec["law_parameters"].items()}
+        self.modified = bool(sec["modified_error"])
+        self.warmup = int(sec["warmup_samples"])
+        self.divergence_factor = float(sec["divergence_factor"])
+        self._Ab, self._Bb, self._Cb, self._Db = _ss(sec["basis_filter"])
+        self._Ae, self._Be, self._Ce, self._De = _ss(sec["error_filter"])
+        self.groups = [_Group(g, self.law, lp) for g in sec["groups"]]
+        self.reset()
+
+    # -- state -------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Initial weights from the file, all filter states zero, sample counter 0, adapting on."""
+        self._xb = np.zeros(self._Ab.shape[0])
+        self._xe = np.zeros(self._Ae.shape[0])
+        for g in self.groups:
+            g.reset()
+        self._bound = self.divergence_factor * (sum(np.linalg.norm(g.Ws0) for g in self.groups) + 1.0)
+        self.k = 0
+        self.adapting = True
+        self.diverged_at: int | None = None
+
+    @property
+    def weights(self) -> dict[str, np.ndarray]:
+        """Current weights per loop in physical units (output x basis function)."""
+        return {g.name: g.Ws / g.scale for g in self.groups}
+
+    @property
+    def weights_scaled(self) -> dict[str, np.ndarray]:
+        return {g.name: g.Ws.copy() for g in self.groups}
+
+    def _vec(self, x, n, what, names):
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 0 and n == 1:
+            x = x.reshape(1)
+        if x.shape != (n,):
+            raise ValueError(f"step expects {n} {what} {names}, got shape {x.shape}")
+        return x
+
+    # -- one sample --------------------------------------------------------------------------
+    def step(self, u, e=None) -> np.ndarray:
+        """Output y(k) (noutputs,) for inputs u(k); with error inputs e(k) one adaptation update."""
+        u = self._vec(u, self.ninputs, "inputs", self.input_names)
+        psi = self._Cb @ self._xb + self._Db @ u
+        self._xb = self._Ab @ self._xb + self._Bb @ u
+        y = np.zeros(self.noutputs)
+        psis = []
+        for g in self.groups:
+            ps = psi[g.basis] / g.scale
+            psis.append(ps)
+            y[g.outputs] = g.Ws @ ps
+        if e is not None:
+            e = self._vec(e, self.nerrors, "error inputs", self.error_names)
+            with np.errstate(invalid="ignore", over="ignore"):  # a non-finite e is caught below
+                eps_raw = self._Ce @ self._xe + self._De @ e
+                self._xe = self._Ae @ self._xe + self._Be @ e
+        k = self.k
+        update = e is not None and self.adapting and k >= self.warmup and k >= 1
+        new, eps_all = [], []
+        for g in self.groups:
+            yg = y[g.outputs]
+            if e is not None:
+                eps = g.sign * eps_raw[g.outputs]
+                if self.modified and k:
+                    eps = eps + (g.Ws @ g.pf - g.hu)
+                eps_all.append(eps)
+            hy = g.hb[0] * yg + g.hz1  # regressor filter on the output actually sent
+            g.hz1 = g.hb[1] * yg - g.ha[1] * hy + g.hz2
+            g.hz2 = g.hb[2] * yg - g.ha[2] * hy
+            g.hu = hy
+            if update:
+                Wn = g.Ws.copy()
+                for j, ix in enumerate(g.rows):
+                    if g.laws[j] is not None:
+                        Wn[j, ix] -= eps[j] * g.laws[j].gain(g.pf[ix])
+                new.append(Wn)
+        if update:
+            dev = sum(np.linalg.norm(Wn - g.Ws0) for Wn, g in zip(new, self.groups))
+            finite = all(np.isfinite(x).all() for x in (*new, *eps_all))
+            if not finite or dev > self._bound:
+                self._diverge(k, finite, dev)
+            else:
+                for Wn, g in zip(new, self.groups):
+                    g.Ws = Wn
+        for g, ps in zip(self.groups, psis):  # psi_f(k), used by the update at k+1
+            x = ps
+            yf = g.pz1 + g.hb[0] * x
+            g.pz1 = g.pz2 + x * g.hb[1] - yf * g.ha[1]
+            g.pz2 = x * g.hb[2] - yf * g.ha[2]
+            g.pf = yf
+        self.k = k + 1
+        return y
+
+    def _diverge(self, k, finite, dev):
+        self.adapting = False
+        self.diverged_at = k
+        why = "a weight or the filtered error is not finite" if not finite else \
+            f"the weight change {dev:.4g} exceeds the bound {self._bound:.4g} (divergence_factor {self.divergence_factor:g})"
+        msg = (f"{self.file.path.name}: FeAF ({self.law}) diverged at sample {k} (t = {k * self.dt:.4f} s): {why}; "
+               f"adaptation stopped, weights kept at their last finite values")
+        if self.on_divergence == "raise":
+            raise AdaptationDiverged(msg, k)
+        warnings.warn(msg, RuntimeWarning, stacklevel=3)
+
+    def run(self, U, E=None, *, reset: bool = True, history: bool = False):
+        """Run records U (n, ninputs) and E (n, nerrors) or None -> Y (n, noutputs).
+
+        With ``history=True`` returns (Y, {loop: (n, outputs, basis) weights in physical units
+        *before* each sample's update}).
+        """
+        U = np.asarray(U, dtype=np.float64)
+        if U.ndim != 2 or U.shape[1] != self.ninputs:
+            raise ValueError(f"run expects U of shape (n_samples, {self.ninputs}), got {U.shape}")
+        if E is not None:
+            E = np.asarray(E, dtype=np.float64)
+            if E.shape != (U.shape[0], self.nerrors):
+                raise ValueError(f"run expects E of shape ({U.shape[0]}, {self.nerrors}), got {E.shape}")
+        if reset:
+            self.reset()
+        n = U.shape[0]
+        Y = np.zeros((n, self.noutputs))
+        hist = {g.name: np.zeros((n, *g.Ws.shape)) for g in self.groups} if history else None
+        for k in range(n):
+            if history:
+                for g in self.groups:
+                    hist[g.name][k] = g.Ws / g.scale
+            Y[k] = self.step(U[k], None if E is None else E[k])
+        return (Y, hist) if history else Y
+
+    def __repr__(self) -> str:
+        return (f"FeAFRuntime({self.file.path.name!r}, law={self.law!r}, {self.noutputs}x{self.ninputs}, "
+                f"{self.nerrors} error inputs, fs={self.fs_hz:g} Hz)")
+
+
+class FxLMSRuntime:
+    """FxLMS restored from the file's ``adaptation`` entry (:meth:`FxLMS.from_state_dict`)."""
+
+    kind = "fxlms"
+
+    def __init__(self, file, section: dict | None = None, *, on_divergence: str = "stop"):
+        if on_divergence not in ("stop", "raise"):
+            raise ValueError(f"on_divergence must be 'stop' or 'raise', got {on_divergence!r}")
+        self.file = file
+        self.section = file.adaptation if section is None else section
+        self.on_divergence = on_divergence
+        md = file.metadata
+        self.fs_hz, self.dt = float(file.fs_hz), float(file.dt)
+        self.input_names = [s["name"] for s in md["inputs"]]
+        self.output_names = [s["name"] for s in md["outputs"]]
+        self.error_names = list(self.section["error_names"])
+        self.error_units = list(self.section["error_units"])
+        self.ninputs, self.noutputs, self.nerrors = len(self.input_names), len(self.output_names), len(self.error_names)
+        self.reset()
+
+    def reset(self) -> None:
+        from avis_design.adaptive.fxlms import FxLMS
+
+        self.filter = FxLMS.from_state_dict(self.section)
+        self.k = 0
+        self.diverged_at: int | None = None
+
+    @property
+    def adapting(self) -> bool:
+        return self.filter.adapting
+
+    @adapting.setter
+    def adapting(self, value: bool) -> None:
+        self.filter.adapting = self.filter.identifying = bool(value)
+
+    @property
+    def weights(self) -> dict[str, np.ndarray]:
+        return {"W": self.filter.W.copy(), "V": self.filter.V.copy()}
+
+    def step(self, u, e=None) -> np.ndarray:
+        u = np.asarray(u, dtype=np.float64).reshape(-1)
+        if u.shape != (self.ninputs,):
+            raise ValueError(f"step expects {self.ninputs} inputs {self.input_names}, got shape {u.shape}")
+        y = self.filter.command(u, probe=e is not None)
+        if e is not None:
+            e = np.asarray(e, dtype=np.float64).reshape(-1)
+            if e.shape != (self.nerrors,):
+                raise ValueError(f"step expects {self.nerrors} error inputs {self.error_names}, got shape {e.shape}")
+            W, V = self.filter.W.copy(), self.filter.V.copy()
+            eps = self.filter.update(e)
+            if self.filter.adapting or self.filter.identifying:
+                if not (self.filter.healthy() and np.isfinite(eps).all()):
+                    self.filter.W[...] = W  # in place: the filter's matrix views stay valid
+                    self.filter.V[...] = V
+                    self.adapting = False
+                    self.diverged_at = self.k
+                    msg = (f"{self.file.path.name}: FxLMS diverged at sample {self.k}: non-finite weights or error; "
+                           "adaptation stopped, weights kept at their last finite values")
+                    if self.on_divergence == "raise":
+                        raise AdaptationDiverged(msg, self.k)
+                    warnings.warn(msg, RuntimeWarning, stacklevel=2)
+        self.k += 1
+        return y
+
+    def run(self, U, E=None, *, reset: bool = True) -> np.ndarray:
+        U = np.asarray(U, dtype=np.float64)
+        U = U[:, None] if U.ndim == 1 else U
+        if reset:
+            self.reset()
+        Y = np.zeros((U.shape[0], self.noutputs))
+        for k in range(U.shape[0]):
+            Y[k] = self.step(U[k], None if E is None else E[k])
+        return Y
+
+    def __repr__(self) -> str:
+        return f"FxLMSRuntime({self.file.path.name!r}, {self.noutputs}x{self.ninputs}, fs={self.fs_hz:g} Hz)"
+
+
+def make(file, **options):
+    """The adaptive runtime for a loaded :class:`~avis_design.export.jsonfile.ControllerFile`."""
+    kind = file.adaptation["kind"]
+    return {"feaf": FeAFRuntime, "fxlms": FxLMSRuntime}[kind](file, **options)
