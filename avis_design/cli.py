@@ -369,13 +369,12 @@ def demo(rig: str, out: Path, force: bool) -> None:
     click.echo(f"check: controllable={ctrb.controllable} observable={obsv.observable}")
     written = []
     for kind in designs.available(r.id):
-        with _progress(f"designing {kind}"):
-            result = designs.design(r, kind)
+        result, fs = _build_design(r, kind, None, ())
         if not result.closed_loop.stable:
             raise VerdictError(f"{kind} design for {r.id} is unstable in closed loop")
-        check = _sampled_data(r.id, result, 10_000.0, "tustin", 1)
-        with _progress(f"exporting {kind}"):
-            written += list(_write_design(result, out, 10_000.0, "tustin", force,
+        check = _sampled_data(r.id, result, fs, "tustin", 1)
+        with _progress(f"exporting {kind} at {fs:g} Hz"):
+            written += list(_write_design(result, out, fs, "tustin", force,
                                           [check.line(), *_loop_margin_lines(r.id, result)]).values())
         click.echo(f"design {kind}: " + ", ".join(f"{k}={v:.4g}" for k, v in result.figures.items() if isinstance(v, float)))
     if r.id == "stage-on-avis":

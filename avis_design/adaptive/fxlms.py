@@ -159,7 +159,7 @@ class FxLMS:
         # filtered reference with the current model, pushed into its tap history
         g = V @ self.u_hist[:, : self.n_v].T  # (n_err, n_act, n_ref)
         gh = self.g_hist
-        old = gh[..., -1].reshape(-1)
+        old = gh[..., -1].reshape(-1).copy()  # a view: the shift below would overwrite it
         gh[..., 1:] = gh[..., :-1]
         gh[..., 0] = g
         gf = g.reshape(-1)

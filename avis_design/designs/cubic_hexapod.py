@@ -190,9 +190,14 @@ def fxlms_scenario(
     return FxLMSScenario(plants, ref, dist, fs, tone_hz, int(round(control_on_s * fs)), step, tuple(channels))
 
 
-def run_fxlms(scenario: FxLMSScenario, *, n_w: int = 8, n_v: int = 128, mu_w: float = 0.001, mu_v: float = 0.03,
-              aux_std: float = 0.1, n_h: int = 0, mu_h: float = 0.02, normalized: bool = True, seed: int = 2, on_divergence: str = "raise", **kw) -> fxlms.SimulationResult:
-    """Run :func:`avis_design.adaptive.fxlms.simulate` on a scenario (one reference)."""
+def run_fxlms(scenario: FxLMSScenario, *, n_w: int = 8, n_v: int = 128, mu_w: float = 0.003, mu_v: float = 0.1,
+              aux_std: float = 0.1, n_h: int = 2, mu_h: float = 0.01, normalized: bool = True, seed: int = 2, on_divergence: str = "raise", **kw) -> fxlms.SimulationResult:
+    """Run :func:`avis_design.adaptive.fxlms.simulate` on a scenario (one reference).
+
+    Defaults: the measured small-channel tuning of :mod:`.cubic_hexapod_fxlms` (``TUNING["small"]``:
+    a two-tap H filter keeps the residual tone out of V's error; without it the result depends
+    on the noise seed).
+    """
     k = len(scenario.channels)
     ctrl = fxlms.FxLMS(1, k, k, n_w=n_w, n_v=n_v, mu_w=mu_w, mu_v=mu_v, aux_std=aux_std,
                        n_h=n_h, mu_h=mu_h, normalized=normalized, seed=seed)
