@@ -17,6 +17,7 @@ Who does what
   and the singular-value margins.
 * :func:`avis_design.synthesis.hinf_norm` (our Hamiltonian iteration): the exact
   H-infinity norms in the disk margins.
+* scipy: ``optimize.minimize`` (Nelder-Mead) for the D-scales of the multiloop margin.
 * python-control: LTI containers, frequency responses, ``feedback``.
 
 Disk margins (Seiler, Packard & Gahinet, "An introduction to disk margins",
@@ -31,7 +32,15 @@ and gain interval ``[(2 - alpha)/(2 + alpha), (2 + alpha)/(2 - alpha)]``, phase
 is ``1/||T||``.  For MIMO loops ``"loop-at-a-time"`` perturbs one channel with the
 others closed; ``"unstructured"`` uses the maximum singular value, i.e. the margin for a
 full complex perturbation matrix, a conservative (lower) bound of the simultaneous
-multiloop disk margin.
+multiloop disk margin.  ``"multiloop"`` (:func:`disk_margin_multiloop`) is that
+simultaneous margin for independent (diagonal) perturbations ``f_i`` in every channel:
+``alpha = 1/mu_Delta(S + (sigma - 1)/2 I)`` with ``Delta`` diagonal complex.  We bound mu
+from above by ``min_D ||D (S + (sigma-1)/2 I) D^-1||_inf`` over constant positive diagonal
+``D`` (Osborne balancing at the peak frequency, repeated, then a short Nelder-Mead polish
+on ``log D`` against a frequency grid; the exact norm for the D found): the returned
+alpha is a guaranteed lower bound, and it is invariant under the units of the channels
+(N vs N m), which the unstructured margin is not.  A constant D can be conservative when
+the best scaling changes with frequency (23 % on the lightly damped loop of the tests).
 
 Singular-value margins (Lehtomaki, Sandell & Athans, IEEE TAC 26(1), 1981)
 --------------------------------------------------------------------------
@@ -55,7 +64,8 @@ from avis_design.synthesis.norms import as_ss, hinf_norm
 __all__ = ["ClassicalMargins", "DiskMargin", "classical_margins", "classical_margins_loop_at_a_time",
            "disk_margin", "disk_margins_loop_at_a_time",
            "disk_margin_unstructured", "sigma_margins", "SigmaMargins", "loop_transfer", "loop_at_a_time",
-           "sensitivity", "disk_gain_phase"]
+           "sensitivity", "disk_gain_phase", "disk_margin_multiloop", "MultiloopDiskMargin",
+           "LoopMargins", "rig_loop_margins", "rig_loop_transfer"]
 
 
 def _grid(sys, n: int = 4000) -> np.ndarray:
@@ -260,6 +270,95 @@ def disk_margins_loop_at_a_time(L, sigma: float = 0.0) -> list[DiskMargin]:
 
 
 @dataclass(frozen=True)
+class MultiloopDiskMargin:
+    """Simultaneous (multiloop) disk margin: every channel ``i`` perturbed at once by its own
+    ``f_i`` in ``D(alpha, sigma)``.  ``alpha`` is a lower bound (mu upper bound with the
+    constant diagonal scaling ``d_scale``, normalised to ``d_scale[0] = 1``);
+    ``alpha_unscaled`` is the unstructured bound ``1/||S + (sigma-1)/2 I||`` (D = I)."""
+
+    alpha: float
+    sigma: float
+    gain_interval: tuple
+    phase_margin_deg: float
+    frequency: float  # rad/s of the peak of the scaled norm
+    d_scale: tuple
+    alpha_unscaled: float
+
+
+def _scaled(M: control.StateSpace, d: np.ndarray) -> control.StateSpace:
+    D, Di = np.diag(d), np.diag(1.0 / d)
+    return control.ss(M.A, np.asarray(M.B) @ Di, D @ np.asarray(M.C), D @ np.asarray(M.D) @ Di)
+
+
+def _osborne_d(X: np.ndarray, iters: int = 100) -> np.ndarray:
+    """Diagonal d with row/column norms of ``d_i |X_ij| / d_j`` balanced (Osborne 1960)."""
+    A = np.abs(X).astype(float)
+    np.fill_diagonal(A, 0.0)
+    d = np.ones(len(A))
+    for _ in range(iters):
+        for i in range(len(A)):
+            r = np.sum(A[i] / d) * d[i]  # row i of D A D^-1 without d_i: sum_j |x_ij| d_i / d_j
+            c = np.sum(A[:, i] * d) / d[i]
+            if r > 0 and c > 0:
+                d[i] *= math.sqrt(c / r)
+    return d / d[0]
+
+
+def disk_margin_multiloop(L, sigma: float = 0.0, *, rounds: int = 3, polish_evals: int = 40) -> MultiloopDiskMargin:
+    """Simultaneous disk margin of a square MIMO loop (module docstring, ``"multiloop"``).
+
+    ``alpha >= 1/ min_D ||D (S + (sigma-1)/2 I) D^-1||_inf`` is returned: stable for all
+    independent ``f_i in D(alpha, sigma)`` at once.  It lies between the unstructured margin
+    (D = I) and the smallest loop-at-a-time margin.  The search for D: ``rounds`` times
+    Osborne balancing of ``M(j w_peak)`` at the current exact peak frequency, then a short
+    Nelder-Mead polish of ``log D`` (``polish_evals`` x n evaluations) against the peak over
+    a frequency grid that holds every peak frequency met.  The reported alpha is the exact
+    norm for the best D found, so it is a valid bound whatever the search found.  Raises
+    ValueError for an unstable loop.
+    """
+    from scipy.optimize import minimize
+
+    S = sensitivity(L)
+    _check_stable_loop(S)
+    n = S.ninputs
+    M = S + (sigma - 1) / 2 * np.eye(n)
+    peak0, w0 = hinf_norm(M)
+    best_d, best, wpk = np.ones(n), peak0, w0
+    if n > 1:
+        def at(ws):
+            return np.moveaxis(np.asarray(control.frequency_response(M, np.atleast_1d(ws)).complex).reshape(n, n, -1), 2, 0)
+
+        peaks_w, wk = [w0], w0
+        for _ in range(rounds):  # Osborne at the peak of the current scaling
+            d = _osborne_d(at(wk)[0])
+            pk, wk = hinf_norm(_scaled(M, d))
+            peaks_w.append(wk)
+            if pk < best * (1 - 1e-9):
+                best, best_d, wpk = float(pk), d, float(wk)
+            else:
+                break
+        if polish_evals > 0:
+            w = np.unique(np.r_[_grid(M, 300), peaks_w])
+            Mw = at(w)
+
+            def cost(x):
+                d = np.exp(np.r_[0.0, x])
+                return float(np.max(np.linalg.norm(d[None, :, None] * Mw / d[None, None, :], ord=2, axis=(1, 2))))
+
+            x = minimize(cost, np.log(best_d[1:] / best_d[0]), method="Nelder-Mead",
+                         options={"maxfev": polish_evals * n, "xatol": 1e-5, "fatol": 1e-9}).x
+            d = np.exp(np.r_[0.0, x])
+            pk, wk = hinf_norm(_scaled(M, d))
+            if pk < best:
+                best, best_d, wpk = float(pk), d, float(wk)
+        best_d = best_d / best_d[0]
+    alpha = np.inf if best == 0 else 1.0 / best
+    gi, pm = disk_gain_phase(alpha, sigma)
+    return MultiloopDiskMargin(float(alpha), float(sigma), gi, pm, float(wpk), tuple(float(x) for x in best_d),
+                               float(np.inf if peak0 == 0 else 1.0 / peak0))
+
+
+@dataclass(frozen=True)
 class SigmaMargins:
     """``beta = min_w sigma_min(I + L(jw))`` and the simultaneous margins it guarantees."""
 
@@ -290,7 +389,8 @@ class LoopMargins:
 
     actuators: tuple
     disk: tuple  # DiskMargin per actuator loop (others closed)
-    sigma: SigmaMargins  # simultaneous, from sigma_min(I + L)
+    sigma: SigmaMargins  # simultaneous, from sigma_min(I + L) (depends on the actuator units)
+    multiloop: MultiloopDiskMargin | None = None  # simultaneous disk margin, D-scaled (unit invariant)
 
     def lines(self) -> list[str]:
         rows = ["margins at the plant input (loop broken at the actuators):"]
@@ -299,15 +399,19 @@ class LoopMargins:
             rows.append(f"  {a:10s} disk margin {d.alpha:.3f}: gain [{g0:.3f}, {g1:.3g}], phase +-{d.phase_margin_deg:.1f} deg")
         s = self.sigma
         rows.append(f"  all loops at once: sigma_min(I+L) = {s.beta:.3f}: gain [{s.gain_interval[0]:.3f}, "
-                    f"{s.gain_interval[1]:.3g}], phase +-{s.phase_margin_deg:.1f} deg")
+                    f"{s.gain_interval[1]:.3g}], phase +-{s.phase_margin_deg:.1f} deg (in the actuator units)")
+        m = self.multiloop
+        if m is not None:
+            rows.append(f"  all loops at once: multiloop disk margin >= {m.alpha:.3f} (D-scaled, unit invariant): "
+                        f"gain [{m.gain_interval[0]:.3f}, {m.gain_interval[1]:.3g}], phase +-{m.phase_margin_deg:.1f} deg")
         return rows
 
 
-def rig_loop_margins(model, controller) -> LoopMargins | None:
-    """Loop-at-a-time disk margins and the multivariable sigma margin of ``controller`` on
-    ``model`` (no floor input), broken at the actuators; None for a pure feedforward
-    controller (no input is measured on the plant).  A controller input ``e_<y>`` (tracking
-    error) sees ``-y`` at zero reference."""
+def rig_loop_transfer(model, controller) -> control.StateSpace | None:
+    """Loop of ``controller`` on ``model`` (no floor input) broken at the actuators,
+    negative-feedback convention (``L = -K P``); None for a pure feedforward controller (no
+    input is measured on the plant).  A controller input ``e_<y>`` (tracking error) sees
+    ``-y`` at zero reference."""
     known = set(model.output_names())
     names = [n[2:] if n.startswith("e_") else n for n in controller.input_names]
     if not all(n in known for n in names):
@@ -316,5 +420,15 @@ def rig_loop_margins(model, controller) -> LoopMargins | None:
     signs = np.diag([-1.0 if n.startswith("e_") else 1.0 for n in controller.input_names])
     P = control.ss(plant.A, plant.B, signs @ np.asarray(plant.C), signs @ np.asarray(plant.D))
     # u = K y is positive feedback in our wiring: L (negative-feedback convention) = -K P
-    L = loop_transfer(P, controller, at="input")
-    return LoopMargins(tuple(controller.output_names), tuple(disk_margins_loop_at_a_time(L)), sigma_margins(L))
+    return loop_transfer(P, controller, at="input")
+
+
+def rig_loop_margins(model, controller) -> LoopMargins | None:
+    """Loop-at-a-time disk margins, the multivariable sigma margin and (several actuators) the
+    multiloop disk margin of ``controller`` on ``model``, broken at the actuators
+    (:func:`rig_loop_transfer`); None for a pure feedforward controller."""
+    L = rig_loop_transfer(model, controller)
+    if L is None:
+        return None
+    multi = disk_margin_multiloop(L) if L.ninputs > 1 else None
+    return LoopMargins(tuple(controller.output_names), tuple(disk_margins_loop_at_a_time(L)), sigma_margins(L), multi)

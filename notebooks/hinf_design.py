@@ -18,7 +18,9 @@
 # displacement and force disturbances in, weighted payload displacement and control effort
 # out, noisy velocity measurements.  `avis_design.synthesis.hinfsyn` synthesises the
 # controller and recomputes gamma; the closed loop is checked independently, and the disk
-# margins at the plant input (`avis_design.margins`) are reported.
+# margins at the plant input (`avis_design.margins`) are reported.  The stage-on-avis
+# design is the re-weighted one of issue 4 (second-order effort weight, sensor noise 2e-2,
+# central controller at 1.1 gamma_opt); the old weighting is rebuilt below for comparison.
 
 # %%
 import os
@@ -59,18 +61,31 @@ print("peak transmissibility hinf:   ", {k: round(v, 2) for k, v in res_tcn.figu
 assert res_tcn.closed_loop.stable
 
 # %% [markdown]
-# ## Margins at the plant input (loop-at-a-time disk margins, sigma_min(I + L))
+# ## Margins at the plant input (loop-at-a-time and multiloop disk margins, sigma_min(I + L))
+#
+# sigma_min(I + L) depends on the actuator units (N next to N m on stage-on-avis); the
+# multiloop disk margin (constant D-scaling, `margins.disk_margin_multiloop`) does not.
 
 # %%
 for res, rig in ((res_stage, stage), (res_tcn, tcn)):
-    model = rig.derive("kane")
-    P = model.to_statespace(outputs=res.controller.input_names, floor=None, inputs=res.controller.output_names)
-    L = margins.loop_transfer(P, res.controller, at="input")
-    dms = margins.disk_margins_loop_at_a_time(L)
-    sm = margins.sigma_margins(L)
-    print(rig.id, "loop-at-a-time disk margins:", [round(d.alpha, 3) for d in dms],
-          f"sigma-margin beta = {sm.beta:.3f} (gains {sm.gain_interval[0]:.2f}..{sm.gain_interval[1]:.2f})")
-    assert min(d.alpha for d in dms) > 0
+    lm = margins.rig_loop_margins(rig.derive("kane"), res.controller)
+    print(rig.id)
+    print("\n".join(lm.lines()))
+    assert min(d.alpha for d in lm.disk) > 0 and lm.multiloop.alpha > 0
+
+# %% [markdown]
+# ## Re-weighting of the stage-on-avis design (issue 4): before and after
+
+# %%
+old = design(stage, "hinf", noise=1e-3, effort_order=1, gamma_relax=1.0)
+for label, r in (("before", old), ("after", res_stage)):
+    fg = r.figures
+    print(f"{label:6s}: gamma {fg['gamma']:.3f} (opt {fg['gamma_opt']:.3f}), fastest controller pole "
+          f"{fg['controller_fastest_pole_hz']:.0f} Hz, multiloop disk margin {fg['multiloop_disk_margin']:.3f}, "
+          f"sigma_min(I+L) {fg['sigma_min_I_plus_L']:.3f}, peak |T| "
+          f"{ {k: round(v['transmissibility'], 2) for k, v in fg['active_peaks'].items()} }")
+assert old.figures["controller_fastest_pole_hz"] > 5000 > 1500 > res_stage.figures["controller_fastest_pole_hz"]
+assert res_stage.figures["multiloop_disk_margin"] >= 0.3
 
 # %% [markdown]
 # ## Transmissibility, passive vs H-infinity

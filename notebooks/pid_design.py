@@ -16,7 +16,9 @@
 #
 # Seed 001 recommends modal decoupling and SISO design; seed 002 uses static decoupling
 # (eq. 67) with a double loop per axis.  Seed 004 (page 1) tunes cascade loops by relay
-# feedback and reads the loop speed ratio from the ultimate frequencies.
+# feedback and reads the loop speed ratio from the ultimate frequencies.  Last, the per-path
+# PID on seed 003's two-path rig: stiffness compensation of each stack plus collocated
+# damping (`avis_design.designs.two_path_pid`).
 
 # %%
 import os
@@ -106,3 +108,43 @@ for ax in axes:
 fig.tight_layout()
 fig.savefig(OUT / "relay_cascade.png", dpi=100)
 assert ratios[0.1] > ratios[0.8] > 1
+
+# %% [markdown]
+# ## two-path (seed 003): one loop per path, stiffness compensation + collocated damping
+#
+# f_i = g k_stack e_i - kd v_i with e_i the stack compression and v_i = B_i^T q_dot, both
+# design-side rows of the model; performance on the structurally damped model K + iH.
+
+# %%
+from avis_design.designs import two_path_pid as tp
+
+tpr = rigs.load("two-path")
+res_tp = design(tpr, "pid")
+fg = res_tp.figures
+print("gains:", fg["gains"])
+print("disk margins loop at a time:", {k: round(v, 3) for k, v in fg["loop_at_a_time_disk_margins"].items()},
+      f"multiloop {fg['multiloop_disk_margin']:.3f}", "gain margins:", {k: round(v, 2) for k, v in fg["gain_margins"].items()})
+print("receiver peaks 50-400 Hz passive:", {k: round(v, 2) for k, v in fg["passive_peak_receiver_response"].items()},
+      "active:", {k: round(v, 2) for k, v in fg["active_peak_receiver_response"].items()})
+assert res_tp.closed_loop.stable and fg["multiloop_disk_margin"] > 0.4
+assert all(fg["active_peak_receiver_response"][r] < 0.2 * fg["passive_peak_receiver_response"][r] for r in tp.RECEIVER)
+
+# %%
+tpm = tpr.derive("kane")
+f = np.logspace(np.log10(20), np.log10(3000), 800)
+passive, active = tp.response(tpm, None, f), tp.response(tpm, res_tp.controller, f)
+fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+for r in tp.RECEIVER:
+    line, = axes[0].loglog(f, passive["receiver"][r], "--", label=f"{r} passive")
+    axes[0].loglog(f, active["receiver"][r], "-", color=line.get_color(), label=f"{r} per-path PID")
+for a in ("f_3", "f_4"):
+    line, = axes[1].loglog(f, passive["path_force"][a], "--", label=f"path {a} passive")
+    axes[1].loglog(f, active["path_force"][a], "-", color=line.get_color(), label=f"path {a} per-path PID")
+axes[0].set_ylabel("|xi / w_1| k_b [-]")
+axes[1].set_ylabel("|path force / w_1| [N/N]")
+for ax in axes:
+    ax.set_xlabel("frequency [Hz]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+fig.tight_layout()
+fig.savefig(OUT / "pid_two_path.png", dpi=100)

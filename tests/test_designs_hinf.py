@@ -67,11 +67,35 @@ def test_stage_on_avis_hinf(stage_rig, tmp_path):
     _exportable(res, model, tmp_path)
     assert res.controller.output_names == ["F_x", "F_z", "M"]
     assert res.closed_loop.stable
-    lo, hi = res.figures["gamma_bounds"]
-    assert lo <= res.figures["gamma"] <= hi * (1 + 1e-3)
-    for axis, pk in res.figures["passive_peaks"].items():
-        act = res.figures["active_peaks"][axis]
-        assert act["transmissibility"] < 0.1 * pk["transmissibility"]
-        assert act["compliance_normalised"] < 0.1 * pk["compliance_normalised"]
-    with pytest.raises(ValueError):
+    f = res.figures
+    lo, hi = f["gamma_bounds"]
+    assert lo <= f["gamma_opt"] <= hi * (1 + 1e-3)
+    # gamma verified independently: rebuild P and close it with the exported controller
+    from avis_design.designs.stage_on_avis_hinf import hinf_plant
+    gp = hinf_plant(stage_rig)
+    g, _ = hinf_norm(lft_lower(gp.P, res.controller.sys, gp.nmeas, gp.ncon))
+    assert g == pytest.approx(f["gamma"], rel=1e-4)
+    assert f["gamma_opt"] * (1 - 1e-3) <= g <= f["gamma_relax"] * hi * (1 + 1e-3)  # suboptimal by design
+    for axis, pk in f["passive_peaks"].items():
+        act = f["active_peaks"][axis]
+        assert act["transmissibility"] < min(1.0, 0.1 * pk["transmissibility"])
+        assert act["compliance_normalised"] < min(1.0, 0.1 * pk["compliance_normalised"])
+    # re-weighting of issue 4: was 7.0 kHz and a unit-dependent MIMO margin of 0.015
+    poles_hz = np.abs(res.controller.sys.poles()) / (2 * np.pi)
+    assert poles_hz.max() == pytest.approx(f["controller_fastest_pole_hz"]) and poles_hz.max() < 1500.0
+    assert f["multiloop_disk_margin"] >= 0.3
+    assert all(a >= 0.5 for a in f["loop_at_a_time_disk_margins"].values())
+    with pytest.raises(ValueError, match="bound"):
         design(stage_rig, "hinf", bound=-1.0)
+    with pytest.raises(ValueError, match="gamma_relax"):
+        design(stage_rig, "hinf", gamma_relax=0.5)
+    with pytest.raises(ValueError, match="effort_order"):
+        design(stage_rig, "hinf", effort_order=5)
+
+
+def test_stage_on_avis_hinf_reweighting_removes_the_fast_estimator_poles(stage_rig):
+    """The old weighting (first-order effort weight, noise 1e-3, controller at gamma_opt)
+    has its fastest controller pole near 7 kHz; the default one stays below 1.5 kHz."""
+    old = design(stage_rig, "hinf", noise=1e-3, effort_order=1, gamma_relax=1.0)
+    assert old.figures["controller_fastest_pole_hz"] > 5000.0
+    assert old.figures["gamma"] == pytest.approx(old.figures["gamma_opt"])

@@ -142,3 +142,59 @@ def test_rig_loop_margins_collocated_skyhook_and_feedforward():
     sky = rig_loop_margins(model, designs.design(rig, "skyhook").controller)
     assert all(d.alpha > 1.5 and d.phase_margin_deg > 80 for d in sky.disk)
     assert rig_loop_margins(model, designs.design(rig, "feaf").controller) is None
+
+
+def _rescaled(L, t):
+    T = np.diag(t)
+    Ti = np.linalg.inv(T)
+    return control.ss(L.A, np.asarray(L.B) @ T, Ti @ np.asarray(L.C), Ti @ np.asarray(L.D) @ T)
+
+
+def test_multiloop_disk_margin_spinning_satellite_and_unit_invariance():
+    L = _spinning(10.0)
+    m = mg.disk_margin_multiloop(L)
+    # D-scaling cannot help the rotation-coupled satellite: equals the unstructured margin
+    # (1/||S - I/2|| = 0.0998), and (1.11, 0.89) -- just outside its gain interval -- destabilised above
+    assert m.alpha == pytest.approx(mg.disk_margin(L).alpha, rel=1e-6)
+    assert m.gain_interval[1] < 1.11 and m.gain_interval[0] > 0.89
+    # new units for channel 2 (x100): the unstructured margin collapses, the multiloop one does not
+    L2 = _rescaled(L, [1.0, 100.0])
+    m2 = mg.disk_margin_multiloop(L2)
+    assert mg.disk_margin(L2).alpha < 0.02 * m.alpha
+    assert m2.alpha == pytest.approx(m.alpha, rel=1e-4)
+    assert m2.d_scale[1] == pytest.approx(100.0, rel=1e-2)
+
+
+def test_multiloop_disk_margin_is_between_unstructured_and_loop_at_a_time_and_guarantees():
+    rng = np.random.default_rng(3)
+    G = control.ss(control.tf([[[2.0], [1.0, 0.5]], [[0.4], [3.0]]], [[[1, 1.2, 1], [1, 2, 1]], [[1, 3], [1, 0.8, 1]]]))
+    L = _rescaled(G * 2.0, [1.0, 50.0])
+    m = mg.disk_margin_multiloop(L)
+    lat = min(d.alpha for d in mg.disk_margins_loop_at_a_time(L))
+    assert mg.disk_margin(L).alpha * (1 - 1e-9) <= m.alpha <= lat * (1 + 1e-6)
+    assert m.alpha > 3 * mg.disk_margin(L).alpha  # the units of channel 2 spoil the unstructured one
+    lo, hi = m.gain_interval
+
+    def stable(F):
+        cl = control.feedback(L * F, np.eye(2))
+        return np.max(np.linalg.eigvals(np.asarray(cl.A)).real) < 0
+
+    for _ in range(30):  # independent gains inside the interval
+        k = rng.uniform(lo, hi, 2)
+        assert stable(np.diag(k))
+    # independent check against frequency-wise mu bounds of S - I/2 (diagonal complex
+    # perturbation, avis_design.robust.mussv): our constant-D bound lies above every mu lower
+    # bound (valid) and within 30 % of the frequency-wise upper bound (a constant D is 23 %
+    # conservative on this lightly damped loop; it is exact when one D fits the peak)
+    from avis_design.robust import mussv
+
+    w = np.unique(np.r_[np.logspace(-1, 1.5, 30), m.frequency])
+    S = mg.sensitivity(L) - 0.5 * np.eye(2)
+    mu = mussv(S, [[1, 1], [1, 1]], method="osborne", omega=w, n_starts=2, refine=False)
+    assert 1 / m.alpha >= mu.lower.max() * (1 - 1e-6)
+    assert 1 / m.alpha <= 1.3 * mu.upper.max()
+
+
+def test_multiloop_rejects_unstable_loop():
+    with pytest.raises(ValueError, match="not stable"):
+        mg.disk_margin_multiloop(control.append(control.ss(control.tf(-2, [1, 1])), control.ss(control.tf(1, [1, 1]))))

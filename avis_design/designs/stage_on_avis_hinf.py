@@ -6,12 +6,31 @@ Generalized plant (:func:`avis_design.synthesis.plants.avis_plant`):
   scaled by the suspension stiffness of its axis, ``k_ii`` (N per unit w, so that
   ``k C`` is the normalised compliance, 1 at DC), F_a by ``0.01 k_x``;
 * z: payload x1, z1, theta weighted 1/``bound`` (|T|, |k C| below ``bound``) and the
-  three forces weighted ``makeweight(0.2, 10 w_s, 10) / k_ii`` (w_s = 2 pi 24 Hz);
+  three forces weighted ``makeweight(0.2, 10 w_s, 10, order=effort_order) / k_ii``
+  (w_s = 2 pi 24 Hz; second order by default: |K S| must fall as 1/f^2 between ~240 Hz
+  and the weight's poles at 765 Hz);
 * y: absolute payload velocities x1_dot, z1_dot, theta_dot (m/s, rad/s; the skyhook
-  design's velocity signals) with noise ``1e-3 w_s`` per unit.
-:func:`avis_design.synthesis.hinfsyn` gives the controller (gamma verified); the closed
-loop is re-checked with :func:`~avis_design.closed_loop.close_loop`.  The controller
-maps the three velocities to F_x, F_z, M (N, N, N m), ``u = K y``.
+  design's velocity signals) with noise ``noise w_s`` per unit (noise = 2e-2).
+:func:`avis_design.synthesis.hinfsyn` gives gamma_opt (bisection, verified) and then the
+central controller at ``gamma_relax * gamma_opt`` (default 1.1; its norm recomputed
+independently again, ``gamma``): the near-optimal central controller is needlessly
+high-gain.  The closed loop is re-checked with :func:`~avis_design.closed_loop.close_loop`.
+The controller maps the three velocities to F_x, F_z, M (N, N, N m), ``u = K y``.
+
+Re-weighting (issue 4).  The first version (first-order effort weight with poles at
+2.4 kHz, noise 1e-3, controller at gamma_opt) had controller poles at 1.2, 1.7 and
+7.0 kHz: the fast ones belong to the estimator, set by the small sensor noise; they did
+not move with the effort weight or gamma.  Noise 2e-2 brings them to 1.2 kHz (the loop's
+own dynamics end with the 108 Hz closed-loop poles; the effort weight's poles are at
+765 Hz).  Its "MIMO margin" 0.015 was sigma_min(I + L) at the plant input, which mixes N
+and N m (k_theta/k_x ~ 4e-3) and stays 0.015 here: the unit-invariant simultaneous disk
+margin (:func:`avis_design.margins.disk_margin_multiloop`) was 0.72 before and is 0.60
+now (the steeper effort roll-off costs a little phase), loop at a time 0.69-0.96 (was
+0.82-1.17).  Peak |T| 0.74 / 0.74 / 0.59 (was 0.81 / 0.75 / 0.72), peak |k C| 0.52 /
+0.74 / 0.59 (was 0.62 / 0.75 / 0.76) for x1 / z1 / theta; gamma 3.31 at gamma_opt 3.05.
+
+Library use: python-control (interconnection, containers); synthesis and norms are ours
+(:mod:`avis_design.synthesis`).
 """
 
 from __future__ import annotations
@@ -23,6 +42,7 @@ from avis_design.closed_loop import close_loop, pole_summary
 from avis_design.controller import Controller, Signal
 from avis_design.designs.base import DesignResult, register
 from avis_design.frequency import loop_response
+from avis_design.margins import rig_loop_margins
 from avis_design.rigs import Rig
 from avis_design.synthesis import hinfsyn, makeweight
 from avis_design.synthesis.plants import avis_plant
@@ -47,37 +67,55 @@ def peaks(model, controller: Controller | None, f_hz: np.ndarray | None = None) 
     return out
 
 
-def hinf_plant(rig: Rig, *, bound: float = 2.0, noise: float = 1e-3):
+def hinf_plant(rig: Rig, *, bound: float = 2.0, noise: float = 2e-2, effort_order: int = 2):
     """The generalized plant of the ``hinf`` design (module docstring)."""
     if not bound > 0 or not noise > 0:
         raise ValueError(f"bound and noise must be positive, got bound={bound}, noise={noise}")
+    if effort_order not in (1, 2, 3):
+        raise ValueError(f"effort_order must be 1, 2 or 3, got {effort_order!r}")
     model = rig.derive("kane")
     num = model.numeric()
     k = {c: float(num.K[model.coordinates.index(c), model.coordinates.index(c)]) for c in AXES}
     ws = 2 * np.pi * 24.0
     force = {a: k[c] for a, c in zip(ACTUATORS, AXES)} | {"F_a": 0.01 * k["x1"]}
+    effort = makeweight(0.2, 10 * ws, 10.0, order=effort_order)
     return avis_plant(model, payload=list(AXES), measurements=list(SENSORS), controls=list(ACTUATORS),
                       performance_weight=1.0 / bound,
-                      effort_weight={a: makeweight(0.2, 10 * ws, 10.0) * (1.0 / k[c]) for a, c in zip(ACTUATORS, AXES)},
+                      effort_weight={a: effort * (1.0 / k[c]) for a, c in zip(ACTUATORS, AXES)},
                       floor_weight=1.0, force_weight=force, noise_weight=noise * ws)
 
 
 @register("stage-on-avis", "hinf")
-def stage_hinf(rig: Rig, *, bound: float = 2.0, noise: float = 1e-3, gamma_tol: float = 1e-3) -> DesignResult:
+def stage_hinf(rig: Rig, *, bound: float = 2.0, noise: float = 2e-2, effort_order: int = 2,
+               gamma_relax: float = 1.1, gamma_tol: float = 1e-3) -> DesignResult:
     """H-infinity AVIS controller: |T| and |k C| below ``bound`` with bounded effort."""
-    gp = hinf_plant(rig, bound=bound, noise=noise)
+    if not gamma_relax >= 1.0:
+        raise ValueError(f"gamma_relax must be >= 1 (a factor on gamma_opt), got {gamma_relax!r}")
+    gp = hinf_plant(rig, bound=bound, noise=noise, effort_order=effort_order)
     model = rig.derive("kane")
-    res = hinfsyn(gp.P, gp.nmeas, gp.ncon, gamma_tol=gamma_tol)
+    opt = hinfsyn(gp.P, gp.nmeas, gp.ncon, gamma_tol=gamma_tol)
+    res = opt
+    if gamma_relax > 1.0:
+        # gamma_tol = 1 stops the bisection at once: the central controller at gamma_max;
+        # hinfsyn still recomputes its closed-loop norm (res.gamma) independently
+        res = hinfsyn(gp.P, gp.nmeas, gp.ncon, gamma_tol=1.0, gamma_max=gamma_relax * opt.gamma_opt_bounds[1])
     K = res.K
     units = [model.output_unit(s) for s in SENSORS]
     ctrl = Controller(control.ss(K.A, K.B, K.C, K.D, inputs=list(SENSORS), outputs=list(ACTUATORS), name="hinf"),
                       "hinf", rig.id, tuple(Signal(s, u) for s, u in zip(SENSORS, units)),
                       tuple(Signal(a, model.input_units[model.inputs.index(a)]) for a in ACTUATORS),
-                      {"gamma": res.gamma, "gamma_bounds": tuple(res.gamma_opt_bounds)})
+                      {"gamma": res.gamma, "gamma_bounds": tuple(opt.gamma_opt_bounds)})
     plant = model.to_statespace(outputs=list(SENSORS), floor=None)
     cl = close_loop(plant, [ctrl])
     passive, active = peaks(model, None), peaks(model, ctrl)
-    figures = {"gamma": res.gamma, "gamma_bounds": tuple(res.gamma_opt_bounds), "bound": bound,
-               "generalized_plant_states": gp.P.nstates, "passive_peaks": passive, "active_peaks": active}
+    lm = rig_loop_margins(model, ctrl)
+    kp = np.asarray(ctrl.sys.poles())
+    figures = {"gamma": res.gamma, "gamma_opt": opt.gamma, "gamma_bounds": tuple(opt.gamma_opt_bounds),
+               "gamma_relax": gamma_relax, "gamma_design": res.gamma_design, "bound": bound, "noise": noise,
+               "effort_order": effort_order, "generalized_plant_states": gp.P.nstates,
+               "controller_fastest_pole_hz": float(np.abs(kp).max() / (2 * np.pi)),
+               "loop_at_a_time_disk_margins": {a: d.alpha for a, d in zip(ACTUATORS, lm.disk)},
+               "multiloop_disk_margin": lm.multiloop.alpha, "sigma_min_I_plus_L": lm.sigma.beta,
+               "passive_peaks": passive, "active_peaks": active}
     ctrl = Controller(ctrl.sys, ctrl.kind, rig.id, ctrl.inputs, ctrl.outputs, {**ctrl.figures, **figures})
     return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), figures)
