@@ -183,9 +183,15 @@ def _loop_margin_lines(rig_id: str, result) -> list[str]:
     return lm.lines() if lm is not None else ["margins: feedforward controller, no loop through the plant"]
 
 
-def _write_design(result, out: Path, fs: float, method: str, force: bool, extra: list[str] = ()) -> dict:
+def _write_design(result, out: Path, fs: float, method: str, force: bool, extra: list[str] = (), rig=None) -> dict:
+    """Controller files, the text report and (given the rig) the design figures, into OUT."""
     from avis_design import export
+    from avis_design.design_figures import figure_paths, write_design_figures
 
+    if rig is not None and not force:  # refuse before anything is written
+        taken = [p for p in figure_paths(result, out).values() if p.exists()]
+        if taken:
+            raise FileExistsError(f"{taken[0]} exists; use --force to overwrite")
     out.mkdir(parents=True, exist_ok=True)
     paths = export.write(result.controller, out, fs_hz=fs, method=method, force=force,
                          basename=f"{result.rig}_{result.controller.kind}")
@@ -196,6 +202,8 @@ def _write_design(result, out: Path, fs: float, method: str, force: bool, extra:
     tmp.write_text("\n".join([result.report(), *extra]) + "\n", encoding="utf-8")
     tmp.replace(report)
     paths["report"] = report
+    if rig is not None:
+        paths.update({f"png_{k}": v for k, v in write_design_figures(result, rig, out, force=force).items()})
     return paths
 
 
@@ -248,7 +256,7 @@ def design(rig: str, kind: str, fs: float | None, options, method: str, delay: i
     margins = _loop_margin_lines(r.id, result)
     click.echo("\n".join(margins))
     with _progress(f"exporting at {fs:g} Hz ({method})"):
-        paths = _write_design(result, out, fs, method, force, [check.line(), *margins])
+        paths = _write_design(result, out, fs, method, force, [check.line(), *margins], rig=r)
     for fmt, path in paths.items():
         click.echo(f"wrote {fmt:6s} {path}")
 
@@ -375,7 +383,7 @@ def demo(rig: str, out: Path, force: bool) -> None:
         check = _sampled_data(r.id, result, fs, "tustin", 1)
         with _progress(f"exporting {kind} at {fs:g} Hz"):
             written += list(_write_design(result, out, fs, "tustin", force,
-                                          [check.line(), *_loop_margin_lines(r.id, result)]).values())
+                                          [check.line(), *_loop_margin_lines(r.id, result)], rig=r).values())
         click.echo(f"design {kind}: " + ", ".join(f"{k}={v:.4g}" for k, v in result.figures.items() if isinstance(v, float)))
     if r.id == "stage-on-avis":
         with _progress("simulating reaction-force cancellation (exact, 3 periods)"):

@@ -70,6 +70,9 @@ def test_design_writes_files_and_refuses_overwrite(run, tmp_path, kind):
     assert res.exit_code == 0, res.output
     path = out / f"stage-on-avis_{kind}.json"
     assert path.exists() and (out / f"stage-on-avis_{kind}_report.txt").exists()
+    for fig in ("frequency", "loops", "poles"):  # the design figures next to the report
+        png = out / f"stage-on-avis_{kind}_{fig}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     loaded = runtime.load(path)
     assert loaded.dt == pytest.approx(1 / 5000)
     again = run("design", "stage-on-avis", "--controller", kind, "--fs", "5000", "-o", str(out))
