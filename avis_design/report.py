@@ -348,8 +348,11 @@ def build_report(rig, controller: str | None = None, out_dir=".", *, fs_hz: floa
         lrows = []
         for j, (u, L) in enumerate(gains.items()):
             fc, pm = _crossover(f_hz, L)
-            lrows.append((u, fc, pm, np.abs(L).max()))
-            axes[0, j].loglog(f_hz, np.abs(L))
+            S = 1.0 / (1.0 + L)
+            lrows.append((u, fc, pm, np.abs(L).max(), np.abs(S).max()))
+            axes[0, j].loglog(f_hz, np.abs(L), label="|L|")
+            axes[0, j].loglog(f_hz, np.abs(S), label="|S| = |1/(1+L)|")
+            axes[0, j].legend(fontsize=7)
             axes[0, j].axhline(1.0, color="k", lw=0.6)
             axes[0, j].set_title(f"loop at {u}", fontsize=9)
             axes[1, j].semilogx(f_hz, np.degrees(np.unwrap(np.angle(L))))
@@ -358,15 +361,16 @@ def build_report(rig, controller: str | None = None, out_dir=".", *, fs_hz: floa
                 ax.grid(True, which="major", alpha=0.3)
                 if np.isfinite(fc):
                     ax.axvline(fc, color="tab:red", lw=0.6)
-        axes[0, 0].set_ylabel("|L|")
+        axes[0, 0].set_ylabel("|L|, |S|")
         axes[1, 0].set_ylabel("phase L [deg]")
         _finish(fig)
         cl = close_loop(plant, ctrls)
         ps = pole_summary(cl)
-        sections.append('<section id="bode"><h2>Bode plots per loop</h2>'
-                        "<p>Loop gain broken at each actuator with the other loops closed (L = 1/S - 1).</p>"
-                        + _table(["actuator", "crossover [Hz]", "phase margin [deg]", "max |L|"], lrows,
-                                 [False, True, True, True], cls="loops")
+        sections.append('<section id="bode"><h2>Sensitivity and Bode plots per loop</h2>'
+                        "<p>Loop gain broken at each actuator with the other loops closed (L = 1/S - 1), "
+                        "and that loop's sensitivity S; 1/max|S| is the distance of L to -1.</p>"
+                        + _table(["actuator", "crossover [Hz]", "phase margin [deg]", "max |L|", "max |S|"], lrows,
+                                 [False, True, True, True, True], cls="loops")
                         + f'<p>closed loop stable: <b class="{"ok" if ps.stable else "bad"}">{ps.stable}</b>, '
                           f"stability margin {ps.stability_margin:.4g} 1/s</p>"
                         + figs.add(fig, "bode_loops", "Bode plots per loop")

@@ -90,6 +90,9 @@ def test_report_numbers_match_toolkit(stage_report):
     loops = page.tables["loops"][1:]
     assert [r[0] for r in loops] == ["F_x", "F_z", "M"]
     assert all(float(r[1]) > 0 and 0 < float(r[2]) < 180 for r in loops)
+    # the distance of L to -1 (1/max|S|) is at most the one at crossover, 2 sin(PM/2)
+    for r in loops:
+        assert 1.0 / float(r[4]) <= 2 * np.sin(np.radians(float(r[2])) / 2) * (1 + 1e-3)
     # closed-loop peak transmissibility is below the open-loop peak
     peaks = [r for r in page.tables["peaks"][1:] if r[0] == "transmissibility"]
     assert peaks and all(float(r[4]) < float(r[2]) for r in peaks)
