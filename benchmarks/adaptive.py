@@ -43,6 +43,7 @@ from avis_design.runtime.adaptive import FeAFRuntime
 
 FS = 5000.0
 RING = 1024
+# one timing program for both updates: %(kind)s is feaf or fxlms, the sizes come from bench.h
 C_BENCH = r"""
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -51,7 +52,7 @@ C_BENCH = r"""
 #include "avis_adaptive.h"
 #include "bench.h"
 
-static double U[1024][BENCH_NU], E[1024][BENCH_AD_NE];
+static double U[1024][%(nu)s], E[1024][%(ne)s];
 
 static double now(void)
 {
@@ -63,28 +64,30 @@ static double now(void)
 int main(int argc, char **argv)
 {
     static double work[BENCH_AD_WORK];
-    avis_feaf_config_t cfg = BENCH_AD_CONFIG;
-    avis_feaf_t s;
-    double y[BENCH_NY], best = 1e30, sink = 0.0;
+    avis_%(kind)s_config_t cfg = BENCH_AD_CONFIG;
+    avis_%(kind)s_t s;
+    double y[%(ny)s], best = 1e30, sink = 0.0;
     long rounds = argc > 1 ? atol(argv[1]) : 200, i, k;
     /* stdin: the same 1024-sample ring the Python runtime runs on (u then e per sample) */
     for (k = 0; k < 1024; ++k)
-        if (fread(U[k], sizeof(double), BENCH_NU, stdin) != BENCH_NU ||
-            fread(E[k], sizeof(double), BENCH_AD_NE, stdin) != BENCH_AD_NE) return 2;
-    if (avis_feaf_init(&s, &cfg, work) != AVIS_OK) return 3;
+        if (fread(U[k], sizeof(double), %(nu)s, stdin) != %(nu)s ||
+            fread(E[k], sizeof(double), %(ne)s, stdin) != %(ne)s) return 2;
+    if (avis_%(kind)s_init(&s, &cfg, work) != AVIS_OK) return 3;
     for (i = 0; i < rounds; ++i) {
         double t0 = now(), t1;
         for (k = 0; k < 1024; ++k) {
-            avis_feaf_step(&s, U[k], E[k], y);
+            avis_%(kind)s_step(&s, U[k], E[k], y);
             sink += y[0];
         }
         t1 = now();
         if (t1 - t0 < best) best = t1 - t0;
     }
-    printf("%.9g %ld %d %.6g\n", best / 1024, s.diverged_at, s.adapting, sink);
+    printf("%%.9g %%ld %%d %%.6g\n", best / 1024, s.diverged_at, s.adapting, sink);
     return 0;
 }
 """
+C_SIZES = {"feaf": dict(nu="BENCH_NU", ne="BENCH_AD_NE", ny="BENCH_NY"),
+           "fxlms": dict(nu="BENCH_AD_N_REF", ne="BENCH_AD_N_ERR", ny="BENCH_AD_N_ACT")}
 
 
 def _stable(rng, n, radius=(0.6, 0.995)):
@@ -166,23 +169,24 @@ def python_runtime(path: Path, U: np.ndarray, E: np.ndarray) -> float:
     return rate
 
 
-def c_runtime(header: Path, rounds: int, workdir: Path, U: np.ndarray, E: np.ndarray) -> tuple[float, int]:
+def c_runtime(header: Path, rounds: int, workdir: Path, U: np.ndarray, E: np.ndarray, kind: str = "feaf") -> float:
+    """Compile the timing program for ``kind`` against the exported header; C samples/s (NaN without cc)."""
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
-        return float("nan"), -1
+        return float("nan")
     if Path(header).resolve() != (workdir / "bench.h").resolve():
         shutil.copy(header, workdir / "bench.h")
     shutil.copy(runtime.header_path(), workdir / "avis_runtime.h")
     shutil.copy(runtime.adaptive_header_path(), workdir / "avis_adaptive.h")
-    (workdir / "bench.c").write_text(C_BENCH)
+    (workdir / "bench.c").write_text(C_BENCH % {"kind": kind, **C_SIZES[kind]})
     exe = workdir / "bench"
     subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Werror", "-o", str(exe), "bench.c", "-lm"], cwd=workdir, check=True)
     ring = np.ascontiguousarray(np.hstack([U[:RING], E[:RING]]), dtype="<f8").tobytes()
     out = subprocess.run([str(exe), str(rounds)], input=ring, capture_output=True, check=True).stdout.split()
     per_sample, diverged_at, adapting = float(out[0]), int(out[1]), int(out[2])
     if diverged_at != -1 or not adapting:
-        raise RuntimeError(f"C benchmark diverged at sample {diverged_at}: the timing would not include updates")
-    return 1.0 / per_sample, diverged_at
+        raise RuntimeError(f"C {kind} benchmark diverged at sample {diverged_at}: the timing would not include updates")
+    return 1.0 / per_sample
 
 
 def bench_feaf(samples: int, rounds: int) -> None:
@@ -202,53 +206,10 @@ def bench_feaf(samples: int, rounds: int) -> None:
             U, E = np.tile(ring[:, :nu], (reps, 1))[:samples], np.tile(ring[:, nu:], (reps, 1))[:samples]
             py = python_runtime(paths["json"], U, E)
             base = plain_numpy_loop(section, U, E)
-            c, _ = c_runtime(paths["h"], rounds, Path(tmp), U, E)
+            c = c_runtime(paths["h"], rounds, Path(tmp), U, E)
         nxe = section["error_filter"]["nx"]
         print(f"{name + f', S^-1 nx={nxe}':44s} {c:11.0f} {py:11.0f} {base:11.0f} {c / py:7.0f} {c / base:8.0f}  "
               f"{'yes' if c >= 1e4 else 'NO'} ({c / 1e4:.0f}x margin)")
-
-
-C_FX_BENCH = r"""
-#define _POSIX_C_SOURCE 199309L
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
-#include "avis_adaptive.h"
-#include "bench.h"
-
-static double U[1024][BENCH_AD_N_REF], E[1024][BENCH_AD_N_ERR];
-
-static double now(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return t.tv_sec + 1e-9 * t.tv_nsec;
-}
-
-int main(int argc, char **argv)
-{
-    static double work[BENCH_AD_WORK];
-    avis_fxlms_config_t cfg = BENCH_AD_CONFIG;
-    avis_fxlms_t s;
-    double f[BENCH_AD_N_ACT], best = 1e30, sink = 0.0;
-    long rounds = argc > 1 ? atol(argv[1]) : 200, i, k;
-    for (k = 0; k < 1024; ++k)
-        if (fread(U[k], sizeof(double), BENCH_AD_N_REF, stdin) != BENCH_AD_N_REF ||
-            fread(E[k], sizeof(double), BENCH_AD_N_ERR, stdin) != BENCH_AD_N_ERR) return 2;
-    if (avis_fxlms_init(&s, &cfg, work) != AVIS_OK) return 3;
-    for (i = 0; i < rounds; ++i) {
-        double t0 = now(), t1;
-        for (k = 0; k < 1024; ++k) {
-            avis_fxlms_step(&s, U[k], E[k], f);
-            sink += f[0];
-        }
-        t1 = now();
-        if (t1 - t0 < best) best = t1 - t0;
-    }
-    printf("%.9g %ld %d %.6g\n", best / 1024, s.diverged_at, s.adapting, sink);
-    return 0;
-}
-"""
 
 
 def bench_fxlms_c(cfg, samples: int, rounds: int) -> tuple[float, float]:
@@ -264,7 +225,6 @@ def bench_fxlms_c(cfg, samples: int, rounds: int) -> tuple[float, float]:
                       tuple(Signal(f"u{i}", "m/s^2") for i in range(R)), tuple(Signal(f"F{i}", "N") for i in range(M)),
                       {}, adaptation=section)
     ring = rng.standard_normal((RING, R + K)) * 1e-2
-    cc = shutil.which("gcc") or shutil.which("cc")
     with tempfile.TemporaryDirectory(prefix="avis_bench_fx_") as tmp:
         tmp = Path(tmp)
         paths = export.write(ctrl, tmp, fs_hz=FS, formats=("json", "h"), basename="bench")
@@ -273,18 +233,8 @@ def bench_fxlms_c(cfg, samples: int, rounds: int) -> tuple[float, float]:
         for k in range(samples):
             rt.step(ring[k % RING, :R], ring[k % RING, R:])
         py = samples / (time.perf_counter() - t0)
-        if cc is None:
-            return float("nan"), py
-        shutil.copy(runtime.header_path(), tmp / "avis_runtime.h")
-        shutil.copy(runtime.adaptive_header_path(), tmp / "avis_adaptive.h")
-        (tmp / "bench.c").write_text(C_FX_BENCH)
-        subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Werror", "-o", str(tmp / "bench"), "bench.c", "-lm"], cwd=tmp,
-                       check=True)
-        out = subprocess.run([str(tmp / "bench"), str(rounds)], input=np.ascontiguousarray(ring, dtype="<f8").tobytes(),
-                             capture_output=True, check=True).stdout.split()
-    if int(out[1]) != -1 or not int(out[2]):
-        raise RuntimeError("C FxLMS benchmark diverged: the timing would not include updates")
-    return 1.0 / float(out[0]), py
+        c = c_runtime(paths["h"], rounds, tmp, ring[:, :R], ring[:, R:], kind="fxlms")
+    return c, py
 
 
 CONFIGS = {  # name: (n_ref, n_act, n_err, n_w, n_v)
