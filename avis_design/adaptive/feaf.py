@@ -124,6 +124,7 @@ import control
 import numpy as np
 import scipy.signal
 
+from avis_design.adaptive.gain_laws import GainLaw
 from avis_design.controller import Controller
 from avis_design.controllers import skyhook, stage_feedforward
 from avis_design.mechanics.model import MechanicalModel
@@ -133,7 +134,6 @@ AVIS_INPUTS = ("F_x", "F_z", "M")
 STAGE_INPUT = "F_a"
 PAYLOAD = ("x1", "z1", "theta")
 MEAS = ("x1_ddot", "z1_ddot", "theta_ddot", "delta_x")
-LAWS = ("nlms", "rls", "kalman")
 
 
 class FeAFDiverged(RuntimeError):
@@ -414,7 +414,6 @@ def build_setup(rig, *, fs_hz: float = 5000.0, weak_integrator_hz: float = 0.1, 
     num = model.numeric()
     Cd = num.sensors_q[[s.name for s in model.sensors].index("delta_x")]  # delta_x = Cd q
     q = list(model.coordinates)
-    n = len(q)
     ip = [q.index(c) for c in PAYLOAD]
     w = 2 * np.pi * error_corner_hz
     wl = 2 * np.pi * stage_filter_hz
@@ -591,42 +590,6 @@ def basis_signals(setup: FeAFSetup, ref: dict, a0_meas: np.ndarray) -> tuple[np.
 # --------------------------------------------------------------------------------------
 # gain laws
 # --------------------------------------------------------------------------------------
-class _Law:
-    """One loop's gain law on scaled regressors; W is (n_out, n_psi); update(W, psi, eps) -> dW."""
-
-    def __init__(self, kind: str, n: int, *, mu: float, lam: float, p0: float, q: float, r: float, delta: float):
-        if kind not in LAWS:
-            raise ValueError(f"unknown gain law {kind!r}; choose from {LAWS}")
-        for nm, v in (("mu", mu), ("p0", p0), ("r", r)):
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"gain-law parameter {nm} must be finite and positive, got {v!r}")
-        if not 0 < lam <= 1:
-            raise ValueError(f"RLS forgetting factor lam must be in (0, 1], got {lam!r}")
-        if not (np.isfinite(q) and q >= 0):
-            raise ValueError(f"Kalman process noise q must be >= 0, got {q!r}")
-        self.kind, self.mu, self.lam, self.q, self.r, self.delta = kind, mu, lam, q, r, delta
-        self.P = p0 * np.eye(n)
-        self.p_max = p0 * n
-
-    def gain(self, psi: np.ndarray) -> np.ndarray:
-        """The vector g(k) = Gamma(k) psi(k) (the update is W -= eps g^T)."""
-        if self.kind == "nlms":
-            return (self.mu / (self.delta + psi @ psi)) * psi
-        if self.kind == "rls":
-            Pp = self.P @ psi
-            g = Pp / (self.lam + psi @ Pp)
-            self.P = (self.P - np.outer(g, Pp)) / self.lam
-            tr = np.trace(self.P)
-            if tr > self.p_max:  # anti-windup: forgetting inflates P in weakly excited directions
-                self.P *= self.p_max / tr
-            return g
-        Pm = self.P + self.q * np.eye(self.P.shape[0]) if self.q else self.P
-        Pp = Pm @ psi
-        g = Pp / (self.r + psi @ Pp)
-        self.P = Pm - np.outer(g, Pp)
-        return g
-
-
 @dataclass
 class FeAFRun:
     """Result of :func:`adapt`.  Weights in physical units (W: AVIS, w_a: stage)."""
@@ -689,9 +652,9 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
         raise ValueError(f"on_divergence must be 'raise' or 'stop', got {on_divergence!r}")
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration_s must be positive, got {duration_s!r}")
-    _Law(law, 1, mu=mu, lam=lam, p0=p0, q=q, r=r, delta=1.0)  # validate the gain-law settings first
+    GainLaw(law, 1, mu=mu, lam=lam, p0=p0, q=q, r=r, delta=1.0)  # validate the gain-law settings first
     if mu_stage is not None:
-        _Law(law, 1, mu=mu_stage, lam=lam, p0=p0, q=q, r=r, delta=1.0)
+        GainLaw(law, 1, mu=mu_stage, lam=lam, p0=p0, q=q, r=r, delta=1.0)
     structure_mask(setup, structure)
     mismatch = Mismatch.seed_test(setup.model) if mismatch is None else mismatch
     noise = Noise() if noise is None else noise
@@ -728,9 +691,9 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
     rows = [np.flatnonzero(mask[j]) for j in range(mask.shape[0])]
     # NLMS regularised by the expected regressor power (unit RMS per scaled basis function):
     # with few regressors |psi|^2 passes near zero and an unregularised step explodes (measured)
-    laws_i = [_Law(law, len(ix), mu=mu, lam=lam, p0=p0, q=q, r=r, delta=float(len(ix))) if len(ix) else None
+    laws_i = [GainLaw(law, len(ix), mu=mu, lam=lam, p0=p0, q=q, r=r, delta=float(len(ix))) if len(ix) else None
               for ix in rows]
-    law_a = _Law(law, Psi_a.shape[1], mu=mu if mu_stage is None else mu_stage, lam=lam, p0=p0, q=q, r=r,
+    law_a = GainLaw(law, Psi_a.shape[1], mu=mu if mu_stage is None else mu_stage, lam=lam, p0=p0, q=q, r=r,
                  delta=float(Psi_a.shape[1]))
     # exogenous contributions, vectorised: state driven by exogenous inputs is simulated in the loop
     # together (one state), only the input products are precomputed.

@@ -29,12 +29,13 @@ from typing import Any, Callable
 
 import numpy as np
 
+from avis_design.adaptive.gain_laws import LAWS as FEAF_LAWS
+
 FORMAT = "avis_design.controller"
 FORMAT_VERSION = 2            # newest schema this module writes and reads
 READ_VERSIONS = (1, 2)        # version 1: no adaptation section
 REALIZATIONS = ("ss", "sos")
 ADAPTATION_KINDS = ("feaf", "fxlms")
-FEAF_LAWS = ("nlms", "rls", "kalman")
 
 
 class ControllerFileError(ValueError):

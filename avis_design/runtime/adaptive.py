@@ -25,7 +25,8 @@ FeAF (:class:`FeAFRuntime`, own code, numpy only).  Per sample k, exactly as
 4. H_g(y_g) advances with y_g(k);
 5. from sample ``warmup_samples`` on, per output row j over its adapted basis ix:
    W_g[j, ix] -= eps_g[j] * gain(psi_f(k-1)[ix]) -- eps(k) holds u(k-1) (one-sample delay);
-   gain: NLMS mu psi / (delta + psi.psi), delta = len(ix); RLS / Kalman as feaf's ``_Law``;
+   gain: NLMS mu psi / (delta + psi.psi), delta = len(ix); RLS / Kalman -- the simulation's own
+   code (:mod:`avis_design.adaptive.gain_laws`);
 6. psi_f(k) = H_g(psi_s) (direct form II transposed, the order of ``scipy.signal.lfilter``).
 
 Divergence bound: sum_g |W_g - W_g(0)|_F > divergence_factor (sum_g |W_g(0)|_F + 1), scaled units.
@@ -43,6 +44,8 @@ import warnings
 
 import numpy as np
 
+from avis_design.adaptive.gain_laws import GainLaw
+
 __all__ = ["AdaptationDiverged", "FeAFRuntime", "FxLMSRuntime", "make"]
 
 
@@ -52,36 +55,6 @@ class AdaptationDiverged(RuntimeError):
     def __init__(self, message: str, sample: int):
         super().__init__(message)
         self.sample = sample
-
-
-class _Gain:
-    """Gain vector g = Gamma psi of one output row (same arithmetic as feaf._Law)."""
-
-    def __init__(self, kind: str, n: int, mu: float, lam: float, p0: float, q: float, r: float):
-        self.kind, self.n, self.mu, self.lam, self.p0, self.q, self.r = kind, n, mu, lam, p0, q, r
-        self.delta = float(n)
-        self.reset()
-
-    def reset(self) -> None:
-        self.P = self.p0 * np.eye(self.n)
-        self.p_max = self.p0 * self.n
-
-    def gain(self, psi: np.ndarray) -> np.ndarray:
-        if self.kind == "nlms":
-            return (self.mu / (self.delta + psi @ psi)) * psi
-        if self.kind == "rls":
-            Pp = self.P @ psi
-            g = Pp / (self.lam + psi @ Pp)
-            self.P = (self.P - np.outer(g, Pp)) / self.lam
-            tr = np.trace(self.P)
-            if tr > self.p_max:
-                self.P *= self.p_max / tr
-            return g
-        Pm = self.P + self.q * np.eye(self.P.shape[0]) if self.q else self.P
-        Pp = Pm @ psi
-        g = Pp / (self.r + psi @ Pp)
-        self.P = Pm - np.outer(g, Pp)
-        return g
 
 
 def _ss(d: dict):
@@ -109,7 +82,8 @@ class _Group:
         b[:len(fb)], a[:len(fa)] = fb, fa
         self.hb, self.ha = b, a
         self.rows = [np.flatnonzero(self.mask[j]) for j in range(self.mask.shape[0])]
-        self.laws = [_Gain(law, len(ix), self.mu, lp["lam"], lp["p0"], lp["q"], lp["r"]) if len(ix) else None
+        self.laws = [GainLaw(law, len(ix), mu=self.mu, lam=lp["lam"], p0=lp["p0"], q=lp["q"], r=lp["r"],
+                              delta=float(len(ix))) if len(ix) else None
                      for ix in self.rows]
 
     def reset(self) -> None:
