@@ -2,41 +2,68 @@
 
 Two comparisons per rig, in the same run:
 
-* whole derivations: each method of the rig's derivation module (Kane, second route);
-* the linearisation step alone, like for like: the time our Kane route spends in
+* whole derivations: each method of the rig's derivation module (Kane, second route),
+  best of ``--repeat`` fresh processes (the module's import is not timed);
+* the linearisation step alone, like for like: our
   :func:`avis_design.mechanics.linearize.linearize_kane` (symengine Jacobians at the
-  operating point) against sympy's ``KanesMethod.linearize`` on the very ``KanesMethod``
-  objects the derivation built (the plain baseline), in a subprocess stopped after
-  ``--baseline-timeout`` seconds (default 600, as the issue asks).
+  operating point) against sympy's ``KanesMethod.linearize`` (the plain baseline) on the
+  very ``KanesMethod`` objects the derivation built, in a subprocess stopped after
+  ``--baseline-timeout`` seconds (default 600, as the issue asks).  Both sides are timed
+  the same way: sympy's cache cleared before every call, best of ``--repeat`` calls (the
+  baseline is repeated only while the repeats fit in the timeout).
 
-Run: ``.venv/bin/python benchmarks/derive.py [--baseline-timeout 120] [--rigs a,b]``.
+Baseline timings depend only on the code that builds the ``KanesMethod`` objects (the
+derivation module and the project modules it imports, except our linearisation, the
+model container and the caches, which run after it) and on sympy, so
+``--baseline-json FILE`` stores them under a hash of exactly those sources (see
+:func:`baseline_key`) and reuses them while it matches; our side is always measured afresh.
+
+Run: ``.venv/bin/python benchmarks/derive.py [--baseline-timeout 120] [--rigs a,b]
+[--baseline-json out/derive_baseline.json]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import multiprocessing as mp
 import time
+from pathlib import Path
 
 from avis_design import rigs
 
 
-def best_time(fn, repeat: int) -> float:
+def _derive_worker(module_name: str, method: str, queue) -> None:
+    module = importlib.import_module(module_name)  # the import (sympy, module constants) is not timed
+    t0 = time.perf_counter()
+    module.METHODS[method]()
+    queue.put(time.perf_counter() - t0)
+
+
+def derivation_time(module_name: str, method: str, repeat: int) -> float:
+    """Best of ``repeat`` fresh processes (spawn) of one derivation: nothing memoised
+    (e.g. ``functools.lru_cache`` in a derivation) carries over from an earlier run."""
+    ctx = mp.get_context("spawn")
     best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
+    for _ in range(max(repeat, 1)):
+        queue = ctx.Queue()
+        proc = ctx.Process(target=_derive_worker, args=(module_name, method, queue))
+        proc.start()
+        proc.join()
+        if not queue.empty():
+            best = min(best, queue.get())
     return best
 
 
-def _baseline_worker(module_name: str, queue) -> None:
-    """Run the Kane derivation with hooks: capture its KanesMethod objects and the time spent
-    in our linearize_kane; then time KanesMethod.linearize on the captured objects."""
+def _baseline_worker(module_name: str, queue, run_baseline: bool) -> None:
+    """One fresh process: run the Kane derivation with hooks that time our linearize_kane
+    where the derivation calls it and capture its KanesMethod objects; then time
+    KanesMethod.linearize on them."""
     import sys
 
     import sympy.physics.mechanics as me
+    import sympy.physics.mechanics.linearize  # noqa: F401  (its import is not the baseline's cost)
 
     from avis_design.mechanics import linearize as lin
 
@@ -68,6 +95,8 @@ def _baseline_worker(module_name: str, queue) -> None:
         for m in patched:
             m.linearize_kane = original_lin
     queue.put(("ours", ours[0]))
+    if not run_baseline:
+        return
     if not captured:
         queue.put(("n/a", "derivation does not use KanesMethod.kanes_equations"))
         return
@@ -81,10 +110,11 @@ def _baseline_worker(module_name: str, queue) -> None:
     queue.put(("ok", time.perf_counter() - t0))
 
 
-def baseline(module_name: str, timeout_s: float):
-    """(our linearize_kane seconds, baseline seconds or None, why)."""
-    queue = mp.Queue()
-    proc = mp.Process(target=_baseline_worker, args=(module_name, queue))
+def _one_process(module_name: str, timeout_s: float, run_baseline: bool):
+    """(ours seconds or None, status, value) of one worker process."""
+    ctx = mp.get_context("spawn")  # a fresh interpreter: no derivation memoised by this process (fork would copy it)
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_baseline_worker, args=(module_name, queue, run_baseline))
     proc.start()
     proc.join(timeout_s)
     timed_out = proc.is_alive()
@@ -96,31 +126,117 @@ def baseline(module_name: str, timeout_s: float):
         msgs.append(queue.get())
     ours = next((v for k, v in msgs if k == "ours"), None)
     if timed_out:
-        return ours, None, f"> {timeout_s:g} s"
+        return ours, "timeout", f"> {timeout_s:g} s"
+    if not run_baseline:
+        return ours, "skipped", ""
     status, value = next(((k, v) for k, v in msgs if k != "ours"), ("error", "worker died"))
-    return (ours, value, "") if status == "ok" else (ours, None, str(value))
+    return ours, status, value
+
+
+def baseline(module_name: str, timeout_s: float, repeat: int, run_baseline: bool = True, ours_repeat: int = 0):
+    """(our linearize_kane seconds, baseline seconds or None, why): best of ``repeat`` fresh
+    processes for both (a process is repeated only while its baseline fits the timeout
+    again), each timing one in-situ call of ours and one baseline call, like a CLI run."""
+    best_ours, best_base, why = None, None, ""
+    used = 0.0
+    for i in range(max(repeat, 1)):
+        t0 = time.perf_counter()
+        ours, status, value = _one_process(module_name, timeout_s, run_baseline)
+        used += time.perf_counter() - t0
+        if ours is not None:
+            best_ours = ours if best_ours is None else min(best_ours, ours)
+        if status == "ok":
+            best_base = value if best_base is None else min(best_base, value)
+        elif status != "skipped":
+            why = str(value)
+            break
+        if run_baseline and used / (i + 1) * (i + 2) > timeout_s:
+            break  # another process would not fit the timeout budget
+    for _ in range(max(ours_repeat - (i + 1), 0)):  # more fresh processes for ours alone
+        ours, _, _ = _one_process(module_name, timeout_s, False)
+        if ours is not None:
+            best_ours = ours if best_ours is None else min(best_ours, ours)
+    if not run_baseline:
+        why = "reused"
+    return best_ours, best_base, ("" if best_base is not None else why)
+
+
+# project modules that never touch the KanesMethod objects the baseline linearises
+_NOT_BASELINE = {"avis_design", "avis_design.mechanics.linearize", "avis_design.mechanics.model",
+                 "avis_design.mechanics.cache", "avis_design.rigs", "avis_design.units"}
+
+
+def baseline_key(module_name: str, timeout_s: float) -> str:
+    """Hash of what the baseline timing depends on: the sources that build the Kane
+    equations (derivation + imported project modules, minus :data:`_NOT_BASELINE`), the
+    sympy and Python versions and the timeout."""
+    import hashlib
+    import sys
+
+    import sympy
+
+    from avis_design.mechanics.cache import source_files
+
+    h = hashlib.sha256(f"sympy={sympy.__version__};python={sys.version_info[:3]};timeout={timeout_s:g}".encode())
+    for name, path in source_files(module_name):
+        if name not in _NOT_BASELINE:
+            h.update(f"\0{name}\0".encode())
+            h.update(path.read_bytes())
+    return f"{module_name}:{h.hexdigest()}"
+
+
+def _load_json(path: Path | None) -> dict:
+    if path is None or not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"--baseline-json {path}: cannot read it ({exc})") from None
+    if not isinstance(data, dict):
+        raise SystemExit(f"--baseline-json {path}: expected a JSON object, got {type(data).__name__}")
+    return data
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--baseline-timeout", type=float, default=600.0)
     ap.add_argument("--rigs", default=",".join(rigs.names()))
-    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=3, help="best of N for the derivations and for ours")
+    ap.add_argument("--baseline-repeat", type=int, default=None,
+                    help="best of N fresh processes for the baseline (default: --repeat; each within the timeout)")
+    ap.add_argument("--baseline-json", type=Path, default=None,
+                    help="store baseline timings here and reuse them while the derivation's fingerprint matches")
     args = ap.parse_args()
+    stored = _load_json(args.baseline_json)
     print(f"{'rig':20s} {'derivation [s] per method':34s} {'linearise: ours [s]':>20s} {'KanesMethod.linearize [s]':>26s} {'ratio':>7s}")
-    total = 0.0
+    total, per_rig = 0.0, {}
     for name in args.rigs.split(","):
         rig = rigs.load(name)
         module = importlib.import_module(rig.derivation)
-        times = {m: best_time(fn, args.repeat) for m, fn in module.METHODS.items()}
+        times = {m: derivation_time(rig.derivation, m, args.repeat) for m in module.METHODS}
         total += sum(times.values())
-        ours, base, why = baseline(rig.derivation, args.baseline_timeout)
+        per_rig[name] = sum(times.values())
+        key = baseline_key(rig.derivation, args.baseline_timeout)
+        old = stored.get(key)
+        n_base = args.repeat if args.baseline_repeat is None else args.baseline_repeat
+        ours, base, why = baseline(rig.derivation, args.baseline_timeout, n_base, run_baseline=old is None,
+                                   ours_repeat=args.repeat)
+        if old is not None:
+            base, why = old.get("seconds"), old.get("why", "") + " (stored)"
+        elif args.baseline_json is not None and why != "worker died":
+            stored[key] = {"seconds": base, "why": why}
         per = ", ".join(f"{m} {t:.2f}" for m, t in times.items())
-        o = f"{ours:20.3f}" if ours is not None else f"{'-':>20s}"
+        o = f"{ours:20.4f}" if ours is not None else f"{'-':>20s}"
         b = f"{base:26.3f}" if base is not None else f"{why:>26s}"
         r = f"{base / ours:7.1f}" if base is not None and ours else f"{'-':>7s}"
-        print(f"{name:20s} {per:34s} {o} {b} {r}")
-    print(f"\nall rigs, all methods: {total:.2f} s (goals: each rig < 20 s, all < 60 s)")
+        mark = " (baseline stored)" if old is not None else ""
+        print(f"{name:20s} {per:34s} {o} {b} {r}{mark}", flush=True)
+    if args.baseline_json is not None:
+        args.baseline_json.parent.mkdir(parents=True, exist_ok=True)
+        args.baseline_json.write_text(json.dumps(stored, indent=1, sort_keys=True))
+    slowest = max(per_rig, key=per_rig.get)
+    print(f"\nall rigs, all methods: {total:.2f} s, slowest rig {slowest} {per_rig[slowest]:.2f} s"
+          " (goals: each rig < 20 s, all < 60 s)")
 
 
 if __name__ == "__main__":

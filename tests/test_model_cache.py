@@ -175,7 +175,8 @@ def test_write_is_atomic(tmp_deriv, cdir, monkeypatch):
     failures = cache.STATS.write_failures
     model = cache.cached_derive(tmp_deriv.name, "direct", mod.derive)  # the derivation still succeeds
     assert model.K[0, 0] == mod.k and cache.STATS.write_failures == failures + 1
-    assert list(cdir.iterdir()) == []  # neither a partial entry nor a temporary file is left
+    # neither a partial entry nor a temporary file is left (the imports index is not an entry)
+    assert [p.name for p in cdir.iterdir() if p.name != cache._INDEX_NAME] == []
 
 
 def test_env_override_and_default(tmp_deriv, tmp_path, monkeypatch):
@@ -255,3 +256,182 @@ def test_second_process_reads_the_entry_fast(cdir):
     assert (hits, misses) == ("1", "0")  # the other process derived nothing
     assert sp.sympify(k15, locals={str(s): s for s in fresh.parameters}) == fresh.K[0, 4]
     assert float(t_hit) < 0.5 and float(t_hit) < t_miss / 5
+
+
+# --- rig and numeric-snapshot entries (the fast path of a repeated `avis-design check`) -------
+DERIV_WITH_PARAMETERS = '''
+import sympy as sp
+from avis_design.mechanics.model import MechanicalModel, Sensor
+from avis_design.rigs import ParameterSpec
+from {pkg} import helper
+
+PARAMETERS = {{"k": ParameterSpec("N/m", "positive", "spring"), "m": ParameterSpec("kg", "positive", "mass")}}
+k, m = sp.symbols("k m", positive=True)
+MEASUREMENTS = ("x_ddot",)
+
+
+def derive():
+    K = sp.Matrix([[{factor} * helper.SCALE * k]])
+    return MechanicalModel(name="tmp", method="direct", M=sp.Matrix([[m]]), D=sp.zeros(1, 1), K=K,
+                           B=sp.Matrix([[1]]), K0=sp.zeros(1, 0), D0=sp.zeros(1, 0),
+                           coordinates=("x",), coordinate_units=("m",), inputs=("F",), input_units=("N",),
+                           floor_inputs=(), floor_units=(), parameters=(k, m))
+
+
+METHODS = {{"direct": derive}}
+'''
+
+RIG_FILE = '''[rig]
+id = "tmp-rig"
+title = "one mass on one spring"
+derivation = "{module}"
+
+[parameters]
+k = {{ value = {k}, unit = "N/mm", source = "assumed: test" }}
+m = {{ value = 2.0, unit = "kg", source = "assumed: test" }}
+'''
+
+
+@pytest.fixture
+def tmp_rig(tmp_deriv):
+    """write(factor, scale, k_n_per_mm) -> path of a rig file on the throw-away derivation."""
+    rig_path = tmp_deriv.root / "tmp_rig.toml"
+
+    def write(factor=1, scale=None, k=3.0):
+        (tmp_deriv.root / "deriv.py").write_text(DERIV_WITH_PARAMETERS.format(pkg=tmp_deriv.name.split(".")[0],
+                                                                               factor=factor))
+        if scale is not None:
+            (tmp_deriv.root / "helper.py").write_text(f"SCALE = {scale}\n")
+        shutil.rmtree(tmp_deriv.root / "__pycache__", ignore_errors=True)
+        importlib.invalidate_caches()
+        for name in (tmp_deriv.name.replace(".deriv", ".helper"), tmp_deriv.name):
+            if name in sys.modules:
+                importlib.reload(sys.modules[name])
+        rigs._MODEL_CACHE.clear()  # the in-process memo; the disk cache is what is tested
+        rig_path.write_text(RIG_FILE.format(module=tmp_deriv.name, k=k))
+        return rig_path
+
+    return write
+
+
+def snapshot_k(path) -> float:
+    return float(rigs.load(path).snapshot("direct").numbers.K[0, 0])
+
+
+def test_rig_and_snapshot_are_cached(tmp_rig, cdir):
+    path = tmp_rig(factor=1, k=3.0)
+    first = rigs.load(path)
+    assert first.values == {"k": 3000.0, "m": 2.0}  # 3 N/mm in SI
+    hits = cache.VALUE_STATS.hits
+    again = rigs.load(path)
+    assert again == first and again.source_key == first.source_key and cache.VALUE_STATS.hits == hits + 1
+    snap = again.snapshot("direct")
+    assert snap.numbers.K[0, 0] == 3000.0 and snap.numbers.M[0, 0] == 2.0 and snap.measurements == ("x_ddot",)
+    hits = cache.VALUE_STATS.hits
+    cached = rigs.load(path).snapshot("direct")
+    assert cache.VALUE_STATS.hits == hits + 2 and cached is not snap
+    np.testing.assert_array_equal(cached.numbers.K, snap.numbers.K)
+
+
+def test_rig_file_edit_is_a_miss(tmp_rig, cdir):
+    path = tmp_rig(k=3.0)
+    assert snapshot_k(path) == 3000.0
+    tmp_rig(k=5.0)  # same derivation, edited rig file
+    assert rigs.load(path).values["k"] == 5000.0 and snapshot_k(path) == 5000.0
+
+
+def test_derivation_source_edit_is_a_miss(tmp_rig, cdir):
+    path = tmp_rig(factor=1)
+    assert snapshot_k(path) == 3000.0
+    tmp_rig(factor=4)  # derivation edited, rig file unchanged
+    assert snapshot_k(path) == 12000.0
+
+
+def test_imported_module_edit_is_a_miss(tmp_rig, cdir):
+    path = tmp_rig(scale=1)
+    assert snapshot_k(path) == 3000.0
+    tmp_rig(scale=7)  # only the helper the derivation imports changed
+    assert snapshot_k(path) == 21000.0
+
+
+@pytest.mark.parametrize("what", ["avis_design", "sympy", "pint"])
+def test_package_version_change_is_a_miss(tmp_rig, cdir, monkeypatch, what):
+    path = tmp_rig()
+    rigs.load(path).snapshot("direct")
+    misses = cache.VALUE_STATS.misses
+    if what == "avis_design":
+        monkeypatch.setattr(cache.avis_design, "__version__", "999.0")
+    else:
+        real = cache._version
+        monkeypatch.setattr(cache, "_version", lambda dist: "999.0" if dist == what else real(dist))
+    assert snapshot_k(path) == 3000.0
+    assert cache.VALUE_STATS.misses == misses + 2  # the rig and its snapshot, both recomputed
+
+
+def test_invalid_rig_file_is_never_cached(tmp_rig, cdir):
+    path = tmp_rig()
+    path.write_text(path.read_text().replace("value = 2.0", "value = -2.0"))
+    for _ in range(2):
+        with pytest.raises(rigs.RigError, match="parameters.m"):
+            rigs.load(path)
+    assert list(cdir.glob("rig.*.pickle")) == []
+
+
+def test_corrupt_snapshot_entry_is_recomputed(tmp_rig, cdir):
+    path = tmp_rig()
+    rigs.load(path).snapshot("direct")
+    (entry,) = cdir.glob("snapshot.*.pickle")
+    entry.write_bytes(pickle.dumps({"key": "0" * 64, "kind": "snapshot", "value": 42}))
+    rejected = cache.VALUE_STATS.rejected
+    assert snapshot_k(path) == 3000.0 and cache.VALUE_STATS.rejected == rejected + 1
+
+
+def test_fingerprint_imports_nothing(tmp_deriv, cdir):
+    tmp_deriv()
+    for name in [n for n in sys.modules if n.startswith(tmp_deriv.name.split(".")[0])]:
+        del sys.modules[name]
+    files = dict(cache.source_files(tmp_deriv.name))
+    assert tmp_deriv.name in files and files[tmp_deriv.name] == tmp_deriv.root / "deriv.py"
+    assert tmp_deriv.name not in sys.modules and tmp_deriv.name.replace(".deriv", ".helper") not in sys.modules
+
+
+@pytest.mark.parametrize("rig_id", ["stage-on-avis", "two-path"])
+def test_snapshot_equals_model_numbers(cdir, rig_id):
+    rig = rigs.load(rig_id)
+    model = rig.derive("kane")
+    snap = rig.snapshot("kane")
+    num = model.numeric()
+    for key in ("M", "D", "K", "B", "K0", "D0", "sensors_q", "sensors_v"):
+        np.testing.assert_array_equal(getattr(snap.numbers, key), getattr(num, key))
+    assert snap.measurements == rig.derivation_module().MEASUREMENTS
+    for floor in (None, "velocity") if model.floor_inputs else (None,):
+        a = snap.state_space_arrays(list(snap.measurements), floor=floor)
+        b = model.state_space_arrays(list(snap.measurements), floor=floor)
+        for key in ("A", "B", "C", "D"):
+            np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+        assert (a.state_labels, a.input_labels, a.output_labels) == (b.state_labels, b.input_labels, b.output_labels)
+    if rig_id == "stage-on-avis":  # seed 000: 4 kg payload, 150 g stage, M(2,2) = m_1 + m_a
+        assert snap.numbers.M[0, 0] == 4.0 and snap.numbers.M[1, 1] == pytest.approx(4.15)
+    else:  # seed 003 Table 2: k_b1 = 1.36 kN/mm enters K(2,2) = k_m3 + k_m4 + k_b1 + k_b2
+        v = rig.values
+        assert snap.numbers.K[1, 1] == pytest.approx(v["k_m3"] + v["k_m4"] + v["k_b1"] + v["k_b2"])
+
+
+def test_warm_check_path_imports_no_sympy_pint_or_derivation(cdir):
+    """What `avis-design check` needs on a hit: rig, snapshot, state space; in a new process."""
+    rigs.load("stage-on-avis").snapshot("kane")  # warm the entries
+    script = textwrap.dedent("""
+        import sys
+        from avis_design import rigs
+        from avis_design.mechanics import cache
+        r = rigs.load("stage-on-avis")
+        snap = r.snapshot("kane")
+        ss = snap.state_space_arrays(list(snap.measurements), floor=None)
+        heavy = [m for m in ("sympy", "pint", "symengine", r.derivation) if m in sys.modules]
+        print(cache.VALUE_STATS.hits, cache.VALUE_STATS.misses, ss.A.shape[0], ",".join(heavy) or "-")
+    """)
+    env = {**os.environ, cache.ENV_DIR: str(cdir)}
+    env.pop(cache.ENV_DISABLE, None)
+    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["2", "0", "8", "-"]  # two hits, nothing derived, 4 DOF -> 8 states, no heavy import

@@ -8,9 +8,16 @@ the source code that performs it, so its result is cached under a key made of
   imports, transitively** (imports found with :mod:`ast`, followed while they resolve to
   files of the derivation's own top-level package or of ``avis_design``): a change in
   ``derivations/tcn25.py`` or in ``avis_design/mechanics/blocks.py`` is a miss;
-* the toolkit version, the sympy version and the Python version (the pickle format).
+* the versions of the toolkit, sympy, symengine and pint, and the Python version (the
+  pickle format).
 
-So an entry is never stale: if any of those sources changed, the key changed.  Entries
+So an entry is never stale: if any of those sources changed, the key changed.  The key
+is computed without importing anything: module files are located from the package
+directories (never by importing parent packages) and versions read from the installed
+distributions' metadata when the package is not imported yet, so a cache hit costs file
+reads and hashes only.  :func:`cached_value` stores other pure results of those sources
+under keys the caller extends (the parsed rig files and the numeric snapshots that make
+a repeated ``avis-design check`` fast, :mod:`avis_design.rigs`).  Entries
 are pickles of ``{"key", "module", "method", "model"}`` written atomically (temporary
 file in the cache directory, ``os.replace``); an entry that cannot be read, or that reads
 as something else than the model of that key, is recomputed and rewritten.
@@ -31,21 +38,21 @@ import ast
 import dataclasses
 import hashlib
 import importlib.util
+import json
 import os
 import pickle
 import sys
 import tempfile
 from pathlib import Path
-from typing import Callable
-
-import sympy
+from typing import Any, Callable
 
 import avis_design
 from avis_design.mechanics.model import MechanicalModel
 
 ENV_DIR = "AVIS_DESIGN_CACHE"
 ENV_DISABLE = "AVIS_DESIGN_NO_CACHE"
-_FORMAT = 1  # bump when the entry layout changes
+_FORMAT = 2  # bump when the entry layout changes
+_VERSIONED = ("sympy", "symengine", "pint")  # their results end up in entries
 
 
 def cache_dir() -> Path:
@@ -60,24 +67,127 @@ def enabled() -> bool:
 
 # --- source fingerprint ---------------------------------------------------------------------
 def _origin(name: str) -> Path | None:
-    """The source file of module ``name`` (None if it is not a .py file or cannot be found)."""
+    """The source file of module ``name`` (None if it is not a .py file or cannot be found).
+
+    Imports nothing: an imported module gives its ``__file__``; otherwise the top-level
+    package is found on ``sys.path`` (``find_spec`` of a top-level name does not import)
+    and the submodule's file looked up in its directories.
+    """
     mod = sys.modules.get(name)
     origin = getattr(mod, "__file__", None) if mod is not None else None
-    if origin is None:
-        try:
-            spec = importlib.util.find_spec(name)
-        except (ImportError, ValueError, AttributeError):
-            return None
-        origin = spec.origin if spec is not None else None
-    if not origin or not origin.endswith(".py"):
-        return None
-    return Path(origin)
-
-
-def _imports(path: Path, name: str, is_package: bool) -> set[str]:
-    """Absolute names of the modules a source file imports (and of ``from X import y`` submodules)."""
+    if origin is not None:
+        return Path(origin) if origin.endswith(".py") else None
+    top, _, rest = name.partition(".")
     try:
-        tree = ast.parse(path.read_bytes(), filename=str(path))
+        spec = importlib.util.find_spec(top)
+    except (ImportError, ValueError, AttributeError):
+        return None
+    if spec is None:
+        return None
+    if not rest:
+        return Path(spec.origin) if spec.origin and spec.origin.endswith(".py") else None
+    *parents, leaf = rest.split(".")
+    for folder in spec.submodule_search_locations or ():
+        base = Path(folder).joinpath(*parents)
+        for candidate in (base / leaf / "__init__.py", base / f"{leaf}.py"):
+            if candidate.is_file():
+                return candidate
+    return None
+
+
+def _version(dist: str) -> str:
+    """Version of an installed distribution, without importing it when it is not imported.
+
+    The ``<dist>-<version>.dist-info`` folder next to the package gives it (what
+    ``importlib.metadata`` reads, at a tenth of the cost); ``importlib.metadata`` otherwise.
+    """
+    mod = sys.modules.get(dist)
+    version = getattr(mod, "__version__", None) if mod is not None else None
+    if version is not None:
+        return str(version)
+    try:
+        spec = importlib.util.find_spec(dist)
+    except (ImportError, ValueError, AttributeError):
+        spec = None
+    if spec is not None and spec.origin:
+        site = Path(spec.origin).parent.parent if spec.submodule_search_locations else Path(spec.origin).parent
+        infos = list(site.glob(f"{dist}-*.dist-info"))
+        if len(infos) == 1:
+            return infos[0].name[len(dist) + 1:-len(".dist-info")]
+    from importlib import metadata
+
+    try:
+        return str(metadata.version(dist))
+    except metadata.PackageNotFoundError:
+        return "absent"
+
+
+_IMPORTS_MEMO: dict[str, frozenset[str]] = {}
+
+
+_INDEX_NAME = "imports-index.json"
+_index_state = {"loaded": None, "dirty": False}
+
+
+def _index() -> dict:
+    """The on-disk index (module name and content hash) -> imports, loaded once per process.
+
+    ``ast.parse`` of the sources costs more than the rest of a cache hit; the index is
+    keyed on the content's SHA-256, so an edited file is parsed again, never misread.
+    """
+    folder = str(cache_dir())
+    if _index_state["loaded"] != folder:
+        _IMPORTS_MEMO.clear()
+        _index_state.update(loaded=folder, dirty=False)
+        if enabled():
+            try:
+                data = json.loads((Path(folder) / _INDEX_NAME).read_text())
+                if isinstance(data, dict) and data.get("format") == _FORMAT:
+                    _IMPORTS_MEMO.update({k: frozenset(v) for k, v in data.get("imports", {}).items()
+                                          if isinstance(v, list)})
+            except (OSError, ValueError):
+                pass
+    return _IMPORTS_MEMO
+
+
+def _save_index() -> None:
+    if not (_index_state["dirty"] and enabled()):
+        return
+    path = cache_dir() / _INDEX_NAME
+    text = json.dumps({"format": _FORMAT, "imports": {k: sorted(v) for k, v in _IMPORTS_MEMO.items()}})
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+        _index_state["dirty"] = False
+    except OSError:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+
+
+def _imports(path: Path, name: str, is_package: bool, data: bytes | None = None) -> set[str]:
+    """Absolute names of the modules a source file imports (and of ``from X import y`` submodules)."""
+    data = path.read_bytes() if data is None else data
+    memo = _index()
+    memo_key = f"{name}:{int(is_package)}:{hashlib.sha256(data).hexdigest()}"
+    hit = memo.get(memo_key)
+    if hit is not None:
+        return set(hit)
+    out = _parse_imports(data, path, name, is_package)
+    memo[memo_key] = frozenset(out)
+    _index_state["dirty"] = True
+    return out
+
+
+def _parse_imports(data: bytes, path: Path, name: str, is_package: bool) -> set[str]:
+    try:
+        tree = ast.parse(data, filename=str(path))
     except (SyntaxError, ValueError):
         return set()
     package = name if is_package else name.rpartition(".")[0]
@@ -104,8 +214,13 @@ def source_files(module_name: str) -> list[tuple[str, Path]]:
     Followed: modules in the derivation's top-level package and in ``avis_design``
     (parent packages' ``__init__`` files included, since importing runs them).
     """
+    return [(name, path) for name, path, _ in _sources(module_name)]
+
+
+def _sources(module_name: str) -> list[tuple[str, Path, bytes]]:
+    """(module, file, content) of :func:`source_files`; each file read once."""
     roots = {module_name.partition(".")[0], "avis_design"}
-    seen: dict[str, Path] = {}
+    seen: dict[str, tuple[Path, bytes]] = {}
     todo = [module_name]
     while todo:
         name = todo.pop()
@@ -116,23 +231,29 @@ def source_files(module_name: str) -> list[tuple[str, Path]]:
             if name == module_name:
                 raise ModuleNotFoundError(f"no source file for derivation module '{module_name}'")
             continue  # e.g. 'from pkg import function': not a module
-        seen[name] = path
+        data = path.read_bytes()
+        seen[name] = (path, data)
         parts = name.split(".")
         todo.extend(".".join(parts[:i]) for i in range(1, len(parts)))  # parent packages
-        todo.extend(_imports(path, name, path.name == "__init__.py"))
-    return sorted(seen.items())
+        todo.extend(_imports(path, name, path.name == "__init__.py", data))
+    _save_index()
+    return sorted((name, path, data) for name, (path, data) in seen.items())
 
 
 def fingerprint(module_name: str) -> str:
     """SHA-256 over the sources of :func:`source_files` and the versions in the key."""
     h = hashlib.sha256()
-    h.update(f"format={_FORMAT};avis_design={avis_design.__version__};sympy={sympy.__version__};"
-             f"python={sys.version_info[:3]}\n".encode())
-    for name, path in source_files(module_name):
-        data = path.read_bytes()
+    h.update(versions().encode())
+    for name, _, data in _sources(module_name):
         h.update(f"{name}\0{len(data)}\0".encode())
         h.update(data)
     return h.hexdigest()
+
+
+def versions() -> str:
+    """The versions every key includes (toolkit, sympy, symengine, pint, Python, entry format)."""
+    dists = ";".join(f"{d}={_version(d)}" for d in _VERSIONED)
+    return f"format={_FORMAT};avis_design={avis_design.__version__};{dists};python={sys.version_info[:3]}\n"
 
 
 def cache_key(module_name: str, method: str) -> str:
@@ -196,7 +317,8 @@ class Stats:
     write_failures: int = 0
 
 
-STATS = Stats()
+STATS = Stats()  # derivations (cached_derive)
+VALUE_STATS = Stats()  # other values (cached_value: parsed rigs, numeric snapshots)
 
 
 def cached_derive(module_name: str, method: str, derive_fn: Callable[[], MechanicalModel],
@@ -229,10 +351,50 @@ def cached_derive(module_name: str, method: str, derive_fn: Callable[[], Mechani
     return model
 
 
+def cached_value(kind: str, label: str, key: str, compute: Callable[[], Any], expected: type,
+                 directory: Path | str | None = None) -> Any:
+    """``compute()`` through the on-disk cache under ``key`` (the caller's SHA-256 hex digest,
+    which must cover every input of ``compute``, e.g. a :func:`fingerprint` and file contents).
+
+    ``kind``/``label`` name the entry (``"snapshot"``, ``"tcn25.kane"``); an entry whose
+    key, kind or type (``expected``) does not match is recomputed and rewritten.  Same
+    environment switches, atomic writes and counters (:data:`VALUE_STATS`) as :func:`cached_derive`.
+    """
+    if not enabled():
+        return compute()
+    folder = Path(directory) if directory is not None else cache_dir()
+    full = hashlib.sha256(f"{kind}\0{label}\0{key}\0{versions()}".encode()).hexdigest()
+    path = folder / f"{kind}.{label}-{full[:32]}.pickle".replace(os.sep, "_")
+    existed = path.exists()
+    try:
+        with open(path, "rb") as fh:
+            entry = pickle.load(fh)
+    except Exception:  # missing, truncated, garbage: recompute  # noqa: BLE001
+        entry = None
+    if isinstance(entry, dict) and entry.get("key") == full and entry.get("kind") == kind \
+            and isinstance(entry.get("value"), expected):
+        VALUE_STATS.hits += 1
+        return entry["value"]
+    VALUE_STATS.misses += 1
+    if existed:
+        VALUE_STATS.rejected += 1
+    value = compute()
+    if not isinstance(value, expected):
+        raise TypeError(f"{kind} {label}: computed {type(value).__name__}, not a {expected.__name__}")
+    if not _write(path, {"key": full, "kind": kind, "value": value}):
+        VALUE_STATS.write_failures += 1
+    return value
+
+
 def clear(directory: Path | str | None = None) -> int:
     """Remove every cache entry (``*.pickle``) in the cache directory; returns how many."""
     folder = Path(directory) if directory is not None else cache_dir()
     n = 0
+    try:
+        (folder / _INDEX_NAME).unlink()
+    except OSError:
+        pass
+    _index_state["loaded"] = None
     for p in folder.glob("*.pickle"):
         try:
             p.unlink()

@@ -8,14 +8,21 @@ Two independent routes, both returning the matrices of
   ``sympy.physics.mechanics.KanesMethod``: dynamic symbols are swapped for plain symbols
   and the Jacobians are taken with symengine, the operating point put in at once.  This
   is the fast path of ../shared/DERIVATION_NOTES.md; ``KanesMethod.linearize`` is the
-  slow one (and negates the mass block).
+  slow one (and negates the mass block).  ``benchmarks/derive.py`` measures the two side
+  by side (fresh processes, like a CLI run): 110x (two-path) to 1100x (cubic-hexapod).
 * :func:`linearize_energies` -- "linearise first" from the exact kinetic energy T,
   potential V, Rayleigh function R and actuator virtual power P, by Hessians:
   M = d2T/du2, K = d2V/dq2 (captures gravity stiffness), D = d2R/du2,
   K0 = -d2V/dq dx0, D0 = -d2R/du dx0', B = d2P/du dF.
 
 sympy does the algebra, symengine the Jacobians (sympy removed its own symengine
-backend for mechanics); the orchestration and sign conventions are ours.
+backend for mechanics); the orchestration and sign conventions are ours, and so are
+the two converters of the Kane route: sympy -> symengine with the dynamic symbols
+swapped on the way (:class:`_SympyToSymengine`, memoised per subtree, never building a
+sympy object) and symengine -> sympy with the original, assumption-carrying symbols
+(:func:`_from_symengine`).  Both are exact: the matrices are the same expressions, entry
+for entry, as converting with ``symengine.sympify`` / ``sympy.sympify`` and expanding
+with ``sympy.expand`` (tests/test_linearize.py checks against sympy's own linearizer).
 """
 
 from __future__ import annotations
@@ -65,10 +72,6 @@ def _jacobian(exprs: sp.Matrix, wrt: Sequence[sp.Symbol], at: dict) -> sp.Matrix
     return _Symengine(exprs).jacobian(wrt, at)
 
 
-def _plain(name: str) -> sp.Symbol:
-    return sp.Symbol(name, real=True)
-
-
 def linearize_kane(
     fr_plus_frstar: sp.Matrix,
     q: Sequence[sp.Function],
@@ -86,46 +89,156 @@ def linearize_kane(
     the actuator forces, ``floor_q``/``floor_u`` floor displacement and floor velocity
     (separate dynamic symbols: the floor velocity must not be written as ``x0'``).
     ``op_point`` maps plain names or dynamic symbols to values; default all zero.
+
+    Steps: one conversion to symengine that swaps u' (first, as a whole), u, q, F, x0,
+    x0' for plain symbols; the equilibrium check (symengine substitution and expansion,
+    sympy's simplify only on what is left); one Jacobian with respect to all of
+    [u', u, q, F, x0, x0'] at the operating point (symengine); each entry expanded and
+    converted back once.  Entries are expanded polynomials/rational functions in the
+    model's parameters.  Raises ``ValueError`` naming time-dependent terms that are not
+    in ``q``, ``u``, ``inputs``, ``floor_q``, ``floor_u`` (e.g. an undeclared input), and
+    :class:`EquilibriumError` when ``op_point`` is not an equilibrium.
     """
     t = sp.Symbol("t")
-    swap: dict = {}
-    ud = [ui.diff(t) for ui in u]
-    plain_ud = [_plain(f"{ui.func.__name__}__dot") for ui in u]
-    swap.update(dict(zip(ud, plain_ud)))
-    groups = {}
-    for label, syms in (("q", q), ("u", u), ("F", inputs), ("x0", floor_q), ("v0", floor_u)):
-        plains = [_plain(f"{s.func.__name__}__{label}") for s in syms]
-        swap.update(dict(zip(syms, plains)))
-        groups[label] = plains
-    # derivatives first, then the functions themselves
-    expr = sp.Matrix(fr_plus_frstar).xreplace({k: v for k, v in swap.items() if k in ud}).xreplace(
-        {k: v for k, v in swap.items() if k not in ud}
-    )
-    leftover = expr.atoms(sp.Derivative) | {a for a in expr.atoms(sp.Function) if a.args == (t,)}
-    if leftover:
-        raise ValueError(f"Kane equations still contain time-dependent terms after substitution: {sorted(map(str, leftover))[:5]}")
-    at = {s: 0 for s in plain_ud}
-    for plains in groups.values():
-        at.update({s: 0 for s in plains})
+    # plain symbols exist only in symengine: every one of them is 0 (or an op_point value)
+    # at the operating point, so none survives into the matrices
+    order = [("M", [sp.Derivative(ui, t, evaluate=False) for ui in u], "__dot"), ("D", u, "__u"),
+             ("K", q, "__q"), ("B", inputs, "__F"), ("K0", floor_q, "__x0"), ("D0", floor_u, "__v0")]
+    swap: dict = {}  # dynamic symbol or u' (sympy) -> plain symbol (symengine)
+    for _, syms, suffix in order:
+        for s in syms:
+            base = s.expr if isinstance(s, sp.Derivative) else s
+            swap[s] = symengine.Symbol(f"{base.func.__name__}{suffix}")
+    exprs = sp.Matrix(fr_plus_frstar)
+    names: dict = {}  # name -> original sympy symbol, collected during the conversion
+    # Derivative(u, t) unevaluated is the same object as u.diff(t), 20x cheaper to build;
+    # the converter looks a node up before its arguments, so u' is swapped whole before u
+    convert = _SympyToSymengine(swap, names)
+    se_exprs = symengine.Matrix([convert(e) for e in exprs])
+    if symengine.Symbol("t") in se_exprs.free_symbols:
+        _raise_leftover(exprs, t)
+    wrt = [swap[s] for _, syms, _ in order for s in syms]
+    se_at = {w: symengine.Integer(0) for w in wrt}
     for key, value in (op_point or {}).items():
-        at[swap.get(key, key)] = value
-    se = _Symengine(expr)  # one conversion for the check and the six Jacobians
+        se_key = swap.get(key)
+        se_at[se_key if se_key is not None else symengine.Symbol(str(key))] = symengine.sympify(value)
+        names.update({str(s): s for s in sp.sympify(value).free_symbols})
     if check_equilibrium:
         # symengine substitution and expansion settle almost every entry exactly; sympy's
         # simplify (slow) only sees the entries that do not vanish that way
-        se_at = {symengine.sympify(k): symengine.sympify(v) for k, v in at.items()}
-        residual = [symengine.expand(e.subs(se_at)) for e in se.se]
-        left = [sp.simplify(sp.sympify(r)) for r in residual if r != 0]
+        residual = [symengine.expand(e) for e in se_exprs.subs(se_at)]
+        left = [sp.simplify(_to_sympy_entry(r, names)) for r in residual if r != 0]
         if any(r != 0 for r in left):
             raise EquilibriumError(f"operating point is not an equilibrium: residual {left}")
-    return LinearMatrices(
-        M=-se.jacobian(plain_ud, at),
-        D=-se.jacobian(groups["u"], at),
-        K=-se.jacobian(groups["q"], at),
-        B=se.jacobian(groups["F"], at),
-        K0=se.jacobian(groups["x0"], at),
-        D0=se.jacobian(groups["v0"], at),
-    )
+    # one Jacobian w.r.t. [u', u, q, F, x0, x0'] at the operating point; Fr + Fr* = 0 reads
+    # -(M u' + D u + K q) + B F + K0 x0 + D0 x0' = 0, so the first three blocks change sign
+    jac = se_exprs.jacobian(symengine.Matrix(wrt)).subs(se_at)
+    rows = jac.nrows()
+    memo: dict = {}
+    out, col = {}, 0
+    for name, syms, _ in order:
+        sign = -1 if name in ("M", "D", "K") else 1
+        block = [[_to_sympy_entry(sign * jac[i, col + j], names, memo) for j in range(len(syms))]
+                 for i in range(rows)]
+        out[name] = sp.Matrix(rows, len(syms), [e for r in block for e in r])
+        col += len(syms)
+    return LinearMatrices(**out)
+
+
+def _raise_leftover(exprs: sp.Matrix, t: sp.Symbol) -> None:
+    """Name the time-dependent terms the swap missed (error path only: sympy traversal)."""
+    leftover = exprs.atoms(sp.Derivative) | {a for a in exprs.atoms(sp.Function) if t in a.free_symbols}
+    raise ValueError("Kane equations still contain time-dependent terms after substitution: "
+                     f"{sorted(map(str, leftover))[:5]}")
+
+
+def _to_sympy_entry(e, names: dict, memo: dict | None = None) -> sp.Expr:
+    """One symengine expression back in sympy, expanded, with the original
+    (assumption-carrying) symbols ``names`` (symengine drops assumptions such as real=True)."""
+    expr, plain = _from_symengine(symengine.expand(e), names, {} if memo is None else memo)
+    # symengine's expand equals sympy's on polynomials in symbols (integer/rational powers
+    # of symbols only); anything else (functions, powers of sums) gets sympy's own expand
+    return expr if plain else sp.expand(expr)
+
+
+_SE_ADD, _SE_MUL, _SE_POW = symengine.Add, symengine.Mul, symengine.Pow
+_SE_FUNCTIONS = {name: getattr(symengine, name) for name in (
+    "sin", "cos", "tan", "cot", "sec", "csc", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh",
+    "exp", "log", "Abs", "sign")}
+
+
+class _SympyToSymengine:
+    """sympy -> symengine with a substitution applied on the way, memoised per subtree.
+
+    Kane's expressions share many subtrees (sin(theta(t)) ...) and hold time functions,
+    which ``symengine.sympify`` converts slowly; building the symengine tree directly,
+    with the dynamic symbols already swapped for plain ones, never builds a sympy object.
+    Node types other than Add/Mul/Pow/Symbol/number and the common functions go through
+    ``sympy.xreplace`` + ``symengine.sympify``.
+    """
+
+    def __init__(self, swap: dict, names: dict):
+        self.memo = dict(swap)  # sympy -> symengine
+        self.swap, self.names = swap, names
+
+    def __call__(self, e):
+        hit = self.memo.get(e)
+        if hit is not None:
+            return hit
+        if e.is_Symbol:
+            self.names[e.name] = e
+            out = symengine.Symbol(e.name)
+        elif e.is_Number:
+            out = symengine.sympify(e)
+        elif e.is_Add:
+            out = _SE_ADD(*[self(a) for a in e.args])
+        elif e.is_Mul:
+            out = _SE_MUL(*[self(a) for a in e.args])
+        elif e.is_Pow:
+            out = _SE_POW(self(e.args[0]), self(e.args[1]))
+        elif type(e).__name__ in _SE_FUNCTIONS and isinstance(e, sp.Function):
+            out = _SE_FUNCTIONS[type(e).__name__](*[self(a) for a in e.args])
+        else:  # rare: swap inside with sympy (derivatives first), then convert
+            swapped = e.xreplace({k: sp.Symbol(v.name) for k, v in self.swap.items()})
+            self.names.update({str(s): s for s in swapped.free_symbols})
+            out = symengine.sympify(swapped)
+        self.memo[e] = out
+        return out
+
+
+def _from_symengine(e, names: dict, memo: dict):
+    """(sympy expression, polynomial-like?) of a symengine expression, built bottom-up.
+
+    Builds the tree directly with the symbols of ``names`` (no rename pass afterwards); node
+    types other than Add/Mul/Pow/Symbol/number are left to ``sympy.sympify`` and renamed.
+    """
+    hit = memo.get(e)
+    if hit is not None:
+        return hit
+    if e.is_Symbol:
+        out = (names.get(e.name) or sp.sympify(e), True)
+    elif e.is_Integer:  # (sympify on symengine numbers goes through slow ABC checks)
+        out = (sp.Integer(int(e)), True)
+    elif e.is_Rational:
+        num, den = e.get_num_den()
+        out = (sp.Rational(int(num), int(den)), True)
+    elif e.is_Number:
+        out = (sp.sympify(e), True)
+    elif isinstance(e, (_SE_ADD, _SE_MUL)):
+        parts = [_from_symengine(a, names, memo) for a in e.args]
+        op = sp.Add if isinstance(e, _SE_ADD) else sp.Mul
+        out = (op(*(p for p, _ in parts)), all(ok for _, ok in parts))
+    elif isinstance(e, _SE_POW):
+        base, exp = e.args
+        b, ok = _from_symengine(base, names, memo)
+        x, _ = _from_symengine(exp, names, memo)
+        out = (sp.Pow(b, x), ok and base.is_Symbol and exp.is_Number)
+    else:
+        back = sp.sympify(e)
+        rename = {s: names[str(s)] for s in back.free_symbols if str(s) in names}
+        out = (back.xreplace(rename), False)
+    memo[e] = out
+    return out
 
 
 def _hessian(expr: sp.Expr, a: Sequence[sp.Symbol], b: Sequence[sp.Symbol], at: dict) -> sp.Matrix:

@@ -11,17 +11,23 @@ one lambdified function per model, built once and shared by all copies of the mo
 (``with_values``), so ``numeric`` costs a function call, not a re-derivation.
 
 sympy holds the algebra, numpy/scipy the numbers, python-control the LTI objects.
+The state-space assembly (:func:`state_space_from_numeric`) is our own numpy code.
+
+Importing this module costs numpy only: sympy and scipy are imported where they are used,
+so a :class:`NumericSnapshot` (a model's numbers at one set of values, what the cached
+``avis-design check`` needs) unpickles and builds its state space without either.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
+from typing import TYPE_CHECKING, Iterable, Sequence
 
 import numpy as np
-import scipy.linalg
-import sympy as sp
+
+if TYPE_CHECKING:  # annotations only; imported lazily where used
+    import sympy as sp
 
 FLOOR_KINDS = ("displacement", "velocity", "acceleration")
 
@@ -160,6 +166,8 @@ class MechanicalModel:
 
     def _function(self):
         if "f" not in self._compiled:
+            import sympy as sp
+
             mats = [self.M, self.D, self.K, self.B, self.K0, self.D0]
             if self.sensors:
                 mats += [sp.Matrix.vstack(*[s.Cq for s in self.sensors]), sp.Matrix.vstack(*[s.Cv for s in self.sensors])]
@@ -182,6 +190,8 @@ class MechanicalModel:
     # -- analysis -----------------------------------------------------------------------
     def modes(self, **overrides: float) -> Modes:
         """Undamped natural frequencies (generalized eigenproblem K phi = w^2 M phi)."""
+        import scipy.linalg
+
         num = self.numeric(**overrides)
         w2, phi = scipy.linalg.eigh(num.K, num.M)
         order = np.argsort(w2)
@@ -194,21 +204,10 @@ class MechanicalModel:
 
     def output_names(self) -> list[str]:
         """Every output ``to_statespace`` knows: q, q_dot, q_ddot per coordinate, then sensors."""
-        names = [*self.coordinates, *(f"{c}_dot" for c in self.coordinates), *(f"{c}_ddot" for c in self.coordinates)]
-        return names + [s.name for s in self.sensors]
+        return _output_names(self.coordinates, [s.name for s in self.sensors])
 
     def output_unit(self, name: str) -> str:
-        for c, unit in zip(self.coordinates, self.coordinate_units):
-            if name == c:
-                return unit
-            if name == f"{c}_dot":
-                return f"{unit}/s"
-            if name == f"{c}_ddot":
-                return f"{unit}/s^2"
-        for s in self.sensors:
-            if s.name == name:
-                return s.unit
-        raise KeyError(name)
+        return _output_unit(name, self.coordinates, self.coordinate_units, [(s.name, s.unit) for s in self.sensors])
 
     def to_statespace(
         self,
@@ -246,93 +245,17 @@ class MechanicalModel:
         """The arrays of :meth:`to_statespace` (same arguments), without python-control."""
         if floor is not None and floor not in FLOOR_KINDS:
             raise ValueError(f"floor must be one of {FLOOR_KINDS} or None, got {floor!r}")
-        num = self.numeric(**overrides)
-        n, nf = self.n, len(self.floor_inputs)
-        act_idx = list(range(len(self.inputs)))
-        if inputs is not None:
-            inputs = list(inputs)
-            bad = [i for i in inputs if i not in self.inputs]
-            if bad:
-                raise ValueError(f"unknown actuator inputs {bad}; the model has {list(self.inputs)}")
-            act_idx = [self.inputs.index(i) for i in inputs]
-        Bf = num.B[:, act_idx]
-        nF = len(act_idx)
-        Mi = np.linalg.inv(num.M)
-        I, Z = np.eye(n), np.zeros((n, n))
-        qn = list(self.coordinates)
-        shifted = floor == "displacement" and nf > 0 and np.any(num.D0 != 0)
-        if floor is None or nf == 0:
-            nfs, nw_floor = 0, 0
-        elif floor == "displacement":
-            nfs, nw_floor = 0, nf
-        elif floor == "velocity":
-            nfs, nw_floor = nf, nf
-        else:
-            nfs, nw_floor = 2 * nf, nf
-        nz, nw = 2 * n + nfs, nF + nw_floor
-        A = np.zeros((nz, nz))
-        Bz = np.zeros((nz, nw))
-        A[:n, n:2 * n] = I
-        A[n:2 * n, :n] = -Mi @ num.K
-        A[n:2 * n, n:2 * n] = -Mi @ num.D
-        Bz[n:2 * n, :nF] = Mi @ Bf
-        Pq = np.hstack([I, np.zeros((n, n + nfs))])
-        Pv = np.hstack([Z, I, np.zeros((n, nfs))])
-        Qq = np.zeros((n, nw))
-        Qv = np.zeros((n, nw))
-        Pa = A[n:2 * n, :].copy()
-        Qa = Bz[n:2 * n, :].copy()
-        Ra = np.zeros((n, nw))
-        floor_names = list(self.floor_inputs)
-        state_names = qn + [f"{c}_dot_s" if shifted else f"{c}_dot" for c in qn]
-        in_names = [self.inputs[i] for i in act_idx]
-        if nw_floor and floor == "displacement":
-            Bz[:n, nF:] = Mi @ num.D0
-            Bz[n:2 * n, nF:] = Mi @ (num.K0 - num.D @ Mi @ num.D0)
-            Qv[:, nF:] = Mi @ num.D0
-            Qa = Bz[n:2 * n, :].copy()
-            Ra[:, nF:] = Mi @ num.D0
-            in_names += floor_names
-        elif nw_floor and floor == "velocity":
-            A[n:2 * n, 2 * n:] = Mi @ num.K0
-            Bz[n:2 * n, nF:] = Mi @ num.D0
-            Bz[2 * n:, nF:] = np.eye(nf)
-            Pa, Qa = A[n:2 * n, :].copy(), Bz[n:2 * n, :].copy()
-            state_names += [f"{f}_floor" for f in floor_names]
-            in_names += [f"{f}_dot" for f in floor_names]
-        elif nw_floor:
-            A[n:2 * n, 2 * n:2 * n + nf] = Mi @ num.K0
-            A[n:2 * n, 2 * n + nf:] = Mi @ num.D0
-            A[2 * n:2 * n + nf, 2 * n + nf:] = np.eye(nf)
-            Bz[2 * n + nf:, nF:] = np.eye(nf)
-            Pa, Qa = A[n:2 * n, :].copy(), Bz[n:2 * n, :].copy()
-            state_names += [f"{f}_floor" for f in floor_names] + [f"{f}_dot_floor" for f in floor_names]
-            in_names += [f"{f}_ddot" for f in floor_names]
+        return state_space_from_numeric(self.numeric(**overrides), self.coordinates, self.inputs, self.floor_inputs,
+                                        [s.name for s in self.sensors], outputs, floor=floor, inputs=inputs)
 
-        outputs = list(outputs) if outputs is not None else qn
-        sensor_names = [s.name for s in self.sensors]
-        C = np.zeros((len(outputs), nz))
-        Dm = np.zeros((len(outputs), nw))
-        for row, name in enumerate(outputs):
-            cq, cv, ca = np.zeros(n), np.zeros(n), np.zeros(n)
-            if name in qn:
-                cq[qn.index(name)] = 1
-            elif name.endswith("_ddot") and name[:-5] in qn:
-                ca[qn.index(name[:-5])] = 1
-            elif name.endswith("_dot") and name[:-4] in qn:
-                cv[qn.index(name[:-4])] = 1
-            elif name in sensor_names:
-                k = sensor_names.index(name)
-                cq, cv = num.sensors_q[k], num.sensors_v[k]
-            else:
-                raise ValueError(f"unknown output '{name}'; available: {self.output_names()}")
-            if np.any(np.abs(ca @ Ra) > 0):
-                raise ValueError(
-                    f"output '{name}' is improper with floor displacement input (D0 != 0): use floor='velocity' or 'acceleration'"
-                )
-            C[row] = cq @ Pq + cv @ Pv + ca @ Pa
-            Dm[row] = cq @ Qq + cv @ Qv + ca @ Qa
-        return StateSpaceArrays(A, Bz, C, Dm, state_names, in_names, list(outputs))
+    def snapshot(self, measurements: Sequence[str] = ()) -> "NumericSnapshot":
+        """The numbers of this model at its nominal values (numpy only, picklable without sympy)."""
+        return NumericSnapshot(
+            name=self.name, method=self.method, rig=self.rig, coordinates=tuple(self.coordinates),
+            coordinate_units=tuple(self.coordinate_units), inputs=tuple(self.inputs),
+            input_units=tuple(self.input_units), floor_inputs=tuple(self.floor_inputs),
+            floor_units=tuple(self.floor_units), sensors=tuple((s.name, s.unit) for s in self.sensors),
+            numbers=self.numeric(), values=dict(self.values), measurements=tuple(measurements))
 
     # -- presentation -------------------------------------------------------------------
     def matrices(self) -> dict[str, sp.Matrix]:
@@ -354,6 +277,8 @@ class MechanicalModel:
         }
 
     def to_text(self) -> str:
+        import sympy as sp
+
         lines = [f"{self.name} ({self.method}): M q'' + D q' + K q = B F + K0 x0 + D0 x0'",
                  f"  q  = [{', '.join(self.coordinates)}]",
                  f"  F  = [{', '.join(self.inputs)}]",
@@ -364,11 +289,180 @@ class MechanicalModel:
         return "\n".join(lines)
 
     def to_latex(self) -> str:
+        import sympy as sp
+
         return "\n".join(f"\\mathbf{{{k}}} = {sp.latex(m)}" for k, m in self.matrices().items())
+
+
+def _output_names(coordinates: Sequence[str], sensor_names: Sequence[str]) -> list[str]:
+    names = [*coordinates, *(f"{c}_dot" for c in coordinates), *(f"{c}_ddot" for c in coordinates)]
+    return names + list(sensor_names)
+
+
+def _output_unit(name: str, coordinates, coordinate_units, sensors) -> str:
+    for c, unit in zip(coordinates, coordinate_units):
+        if name == c:
+            return unit
+        if name == f"{c}_dot":
+            return f"{unit}/s"
+        if name == f"{c}_ddot":
+            return f"{unit}/s^2"
+    for sensor, unit in sensors:
+        if sensor == name:
+            return unit
+    raise KeyError(name)
+
+
+def state_space_from_numeric(
+    num: NumericModel,
+    coordinates: Sequence[str],
+    actuators: Sequence[str],
+    floor_inputs: Sequence[str],
+    sensor_names: Sequence[str],
+    outputs: Sequence[str] | None = None,
+    *,
+    floor: str | None = "displacement",
+    inputs: Iterable[str] | None = None,
+) -> StateSpaceArrays:
+    """State space of ``M q'' + D q' + K q = B F + K0 x0 + D0 x0'`` from numeric matrices.
+
+    Arguments as :meth:`MechanicalModel.to_statespace` (``actuators`` are the model's
+    input names, ``inputs`` the selection).  numpy only.
+    """
+    if floor is not None and floor not in FLOOR_KINDS:
+        raise ValueError(f"floor must be one of {FLOOR_KINDS} or None, got {floor!r}")
+    n, nf = len(coordinates), len(floor_inputs)
+    actuators = list(actuators)
+    act_idx = list(range(len(actuators)))
+    if inputs is not None:
+        inputs = list(inputs)
+        bad = [i for i in inputs if i not in actuators]
+        if bad:
+            raise ValueError(f"unknown actuator inputs {bad}; the model has {list(actuators)}")
+        act_idx = [actuators.index(i) for i in inputs]
+    Bf = num.B[:, act_idx]
+    nF = len(act_idx)
+    Mi = np.linalg.inv(num.M)
+    I, Z = np.eye(n), np.zeros((n, n))
+    qn = list(coordinates)
+    shifted = floor == "displacement" and nf > 0 and np.any(num.D0 != 0)
+    if floor is None or nf == 0:
+        nfs, nw_floor = 0, 0
+    elif floor == "displacement":
+        nfs, nw_floor = 0, nf
+    elif floor == "velocity":
+        nfs, nw_floor = nf, nf
+    else:
+        nfs, nw_floor = 2 * nf, nf
+    nz, nw = 2 * n + nfs, nF + nw_floor
+    A = np.zeros((nz, nz))
+    Bz = np.zeros((nz, nw))
+    A[:n, n:2 * n] = I
+    A[n:2 * n, :n] = -Mi @ num.K
+    A[n:2 * n, n:2 * n] = -Mi @ num.D
+    Bz[n:2 * n, :nF] = Mi @ Bf
+    Pq = np.hstack([I, np.zeros((n, n + nfs))])
+    Pv = np.hstack([Z, I, np.zeros((n, nfs))])
+    Qq = np.zeros((n, nw))
+    Qv = np.zeros((n, nw))
+    Pa = A[n:2 * n, :].copy()
+    Qa = Bz[n:2 * n, :].copy()
+    Ra = np.zeros((n, nw))
+    floor_names = list(floor_inputs)
+    state_names = qn + [f"{c}_dot_s" if shifted else f"{c}_dot" for c in qn]
+    in_names = [actuators[i] for i in act_idx]
+    if nw_floor and floor == "displacement":
+        Bz[:n, nF:] = Mi @ num.D0
+        Bz[n:2 * n, nF:] = Mi @ (num.K0 - num.D @ Mi @ num.D0)
+        Qv[:, nF:] = Mi @ num.D0
+        Qa = Bz[n:2 * n, :].copy()
+        Ra[:, nF:] = Mi @ num.D0
+        in_names += floor_names
+    elif nw_floor and floor == "velocity":
+        A[n:2 * n, 2 * n:] = Mi @ num.K0
+        Bz[n:2 * n, nF:] = Mi @ num.D0
+        Bz[2 * n:, nF:] = np.eye(nf)
+        Pa, Qa = A[n:2 * n, :].copy(), Bz[n:2 * n, :].copy()
+        state_names += [f"{f}_floor" for f in floor_names]
+        in_names += [f"{f}_dot" for f in floor_names]
+    elif nw_floor:
+        A[n:2 * n, 2 * n:2 * n + nf] = Mi @ num.K0
+        A[n:2 * n, 2 * n + nf:] = Mi @ num.D0
+        A[2 * n:2 * n + nf, 2 * n + nf:] = np.eye(nf)
+        Bz[2 * n + nf:, nF:] = np.eye(nf)
+        Pa, Qa = A[n:2 * n, :].copy(), Bz[n:2 * n, :].copy()
+        state_names += [f"{f}_floor" for f in floor_names] + [f"{f}_dot_floor" for f in floor_names]
+        in_names += [f"{f}_ddot" for f in floor_names]
+
+    outputs = list(outputs) if outputs is not None else qn
+    sensor_names = list(sensor_names)
+    C = np.zeros((len(outputs), nz))
+    Dm = np.zeros((len(outputs), nw))
+    for row, name in enumerate(outputs):
+        cq, cv, ca = np.zeros(n), np.zeros(n), np.zeros(n)
+        if name in qn:
+            cq[qn.index(name)] = 1
+        elif name.endswith("_ddot") and name[:-5] in qn:
+            ca[qn.index(name[:-5])] = 1
+        elif name.endswith("_dot") and name[:-4] in qn:
+            cv[qn.index(name[:-4])] = 1
+        elif name in sensor_names:
+            k = sensor_names.index(name)
+            cq, cv = num.sensors_q[k], num.sensors_v[k]
+        else:
+            raise ValueError(f"unknown output '{name}'; available: {_output_names(coordinates, sensor_names)}")
+        if np.any(np.abs(ca @ Ra) > 0):
+            raise ValueError(
+                f"output '{name}' is improper with floor displacement input (D0 != 0): use floor='velocity' or 'acceleration'"
+            )
+        C[row] = cq @ Pq + cv @ Pv + ca @ Pa
+        Dm[row] = cq @ Qq + cv @ Qv + ca @ Qa
+    return StateSpaceArrays(A, Bz, C, Dm, state_names, in_names, list(outputs))
+
+
+@dataclass(frozen=True, eq=False)  # arrays inside: compare the arrays, not the objects
+class NumericSnapshot:
+    """A :class:`MechanicalModel` reduced to its numbers at one set of parameter values (SI).
+
+    numpy only (pickled in the cache of :func:`avis_design.rigs.Rig.snapshot`, loaded
+    without sympy); ``state_space_arrays`` gives the same arrays as the model's at those
+    values.  ``sensors`` are (name, unit) pairs; ``measurements`` the rig's measured signals.
+    """
+
+    name: str
+    method: str
+    rig: str
+    coordinates: tuple[str, ...]
+    coordinate_units: tuple[str, ...]
+    inputs: tuple[str, ...]
+    input_units: tuple[str, ...]
+    floor_inputs: tuple[str, ...]
+    floor_units: tuple[str, ...]
+    sensors: tuple[tuple[str, str], ...]
+    numbers: NumericModel
+    values: dict
+    measurements: tuple[str, ...] = ()
+
+    @property
+    def n(self) -> int:
+        return len(self.coordinates)
+
+    def output_names(self) -> list[str]:
+        return _output_names(self.coordinates, [name for name, _ in self.sensors])
+
+    def output_unit(self, name: str) -> str:
+        return _output_unit(name, self.coordinates, self.coordinate_units, self.sensors)
+
+    def state_space_arrays(self, outputs: Sequence[str] | None = None, *, floor: str | None = "displacement",
+                           inputs: Iterable[str] | None = None) -> StateSpaceArrays:
+        return state_space_from_numeric(self.numbers, self.coordinates, self.inputs, self.floor_inputs,
+                                        [name for name, _ in self.sensors], outputs, floor=floor, inputs=inputs)
 
 
 def assert_symbolically_equal(a: MechanicalModel, b: MechanicalModel) -> None:
     """Raise AssertionError naming the first differing entry of two models' matrices."""
+    import sympy as sp
+
     if a.coordinates != b.coordinates or a.inputs != b.inputs or a.floor_inputs != b.floor_inputs:
         raise AssertionError("models have different coordinates, inputs or floor inputs")
     for key in ("M", "D", "K", "B", "K0", "D0"):

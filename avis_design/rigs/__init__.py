@@ -16,11 +16,22 @@ The derivation module declares, per parameter, the SI unit it expects and a sign
 it, converts to SI (pint), and refuses unknown names (with a did-you-mean), missing names,
 bad units, missing sources and non-physical values.  Every error names the file and the
 field.
+
+Caching (so that a repeated ``avis-design check RIG`` costs file reads, hashes and numpy,
+not sympy, pint or the derivation's import): a successfully validated rig is a pure
+function of the rig file's text and path, the derivation's sources and the versions of
+:func:`avis_design.mechanics.cache.versions`; :func:`load` caches it on disk under a key
+made of all of them (:func:`avis_design.mechanics.cache.fingerprint`, computed without
+importing the derivation).  :meth:`Rig.snapshot` caches the model's numbers at the rig's
+values under the same key plus the method.  An edited rig file, derivation source,
+imported project module or package version changes the key: never a stale entry.
+Files that fail validation are never cached (every load re-validates them).
 """
 
 from __future__ import annotations
 
 import difflib
+import hashlib
 import importlib
 import tomllib
 from dataclasses import dataclass, field
@@ -67,6 +78,8 @@ class Rig:
     derivation: str
     parameters: dict[str, Parameter]
     meta: dict[str, Any] = field(default_factory=dict)
+    #: SHA-256 over the rig file's text and path and the derivation's sources (cache key)
+    source_key: str = field(default="", compare=False, repr=False)
 
     @property
     def values(self) -> dict[str, float]:
@@ -89,6 +102,27 @@ class Rig:
             raise ValueError(f"rig '{self.id}': unknown derivation method '{method}'; choose from {sorted(methods)}")
         model = _derive_cached(self.derivation, method)
         return model.with_values(self.values, rig=self.id)
+
+
+    def snapshot(self, method: str = "kane"):
+        """The model's numbers at this rig's values, a numpy-only
+        :class:`~avis_design.mechanics.model.NumericSnapshot` with the derivation's
+        ``MEASUREMENTS`` (default: the coordinates).
+
+        Cached on disk (module docstring): a hit imports neither sympy nor the derivation.
+        """
+        from avis_design.mechanics.cache import cached_value
+        from avis_design.mechanics.model import NumericSnapshot
+
+        def compute():
+            model = self.derive(method)
+            measured = getattr(self.derivation_module(), "MEASUREMENTS", model.coordinates)
+            return model.snapshot(measured)
+
+        if not self.source_key:  # a Rig built by hand: nothing to key the entry on
+            return compute()
+        return cached_value("snapshot", f"{self.id}.{method}", f"{self.source_key}\0{method}", compute,
+                            NumericSnapshot)
 
 
 _MODEL_CACHE: dict[tuple[str, str], Any] = {}
@@ -121,14 +155,43 @@ def load(name_or_path: str | Path) -> Rig:
     if candidate.suffix == ".toml" or candidate.exists():
         if not candidate.is_file():
             raise RigError(f"{candidate}: no such rig file")
-        return parse(candidate.read_text(encoding="utf-8"), candidate)
+        return _load_cached(candidate.read_text(encoding="utf-8"), candidate)
     name = str(name_or_path)
     if name not in names():
         close = difflib.get_close_matches(name, names(), n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
         raise RigError(f"unknown rig '{name}': built-in rigs are {', '.join(names())}{hint}")
     path = builtin_path(name)
-    return parse(path.read_text(encoding="utf-8"), path)
+    return _load_cached(path.read_text(encoding="utf-8"), path)
+
+
+def _source_key(text: str, path: Path, derivation: str) -> str:
+    """Key of a rig file's results: its text and path and the derivation's sources (and the
+    versions, :func:`avis_design.mechanics.cache.fingerprint`).  Imports nothing."""
+    from avis_design.mechanics.cache import fingerprint
+
+    h = hashlib.sha256()
+    for part in (str(path), text, derivation, fingerprint(derivation)):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def _load_cached(text: str, path: Path) -> Rig:
+    """:func:`parse` through the on-disk cache; anything unusual goes to :func:`parse` (which
+    names the error)."""
+    from avis_design.mechanics.cache import cached_value, enabled
+
+    if not enabled():
+        return parse(text, path)
+    try:
+        derivation = tomllib.loads(text)["rig"]["derivation"]
+        if not isinstance(derivation, str):
+            return parse(text, path)
+        key = _source_key(text, path, derivation)
+    except (tomllib.TOMLDecodeError, KeyError, TypeError, ModuleNotFoundError, ValueError):
+        return parse(text, path)
+    return cached_value("rig", Path(path).stem, key, lambda: parse(text, path, source_key=key), Rig)
 
 
 def _require(table: dict, key: str, kind: type, where: str, path: Path):
@@ -149,8 +212,12 @@ def _check_rule(value: float, spec: ParameterSpec, field_name: str, path: Path) 
         raise RigError(f"{path}: field '{field_name}' must be >= 0 ({spec.description or spec.unit}), got {value}")
 
 
-def parse(text: str, path: Path) -> Rig:
-    """Parse and validate rig-file text; ``path`` is used in error messages."""
+def parse(text: str, path: Path, source_key: str | None = None) -> Rig:
+    """Parse and validate rig-file text; ``path`` is used in error messages.
+
+    ``source_key``: the cache key of (text, path, derivation sources) if the caller has it;
+    computed here otherwise (after the derivation imported fine).
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -200,4 +267,9 @@ def parse(text: str, path: Path) -> Rig:
         _check_rule(si, spec, where, path)
         parameters[name] = Parameter(name, si, spec.unit, f"{value:g} {unit}", source, spec.description)
     meta = {k: v for k, v in rig_table.items() if k not in ("id", "title", "derivation")}
-    return Rig(rig_id, title, Path(path), derivation, parameters, meta)
+    if source_key is None:
+        try:
+            source_key = _source_key(text, Path(path), derivation)
+        except ModuleNotFoundError:
+            source_key = ""  # e.g. a derivation without a source file: snapshots are not cached
+    return Rig(rig_id, title, Path(path), derivation, parameters, meta, source_key)
