@@ -135,12 +135,16 @@ def derive(rig: str, method: str, fmt: str) -> None:
 
 
 def _check_reports(r):
+    """(snapshot, controllability, observability) of the rig's Kane model at its values.
+
+    The numpy-only snapshot is cached on disk (keyed on the rig file, the derivation sources
+    and the package versions), so a warm ``check`` imports neither sympy nor the derivation.
+    """
     from avis_design.analysis import controllability, observability
 
-    model = r.derive("kane")
-    measured = list(getattr(r.derivation_module(), "MEASUREMENTS", model.coordinates))
-    sys_ = model.state_space_arrays(outputs=measured, floor=None)  # numpy only: check stays fast
-    return model, controllability(sys_), observability(sys_)
+    snap = r.snapshot("kane")
+    sys_ = snap.state_space_arrays(outputs=list(snap.measurements), floor=None)
+    return snap, controllability(sys_), observability(sys_)
 
 
 @main.command()
