@@ -140,3 +140,38 @@ def test_fuzz_loader_on_garbage_bytes(tmp_path, data):
     path.write_bytes(data)
     with pytest.raises(ControllerFileError):
         read_json(path)
+
+
+def _fxlms_controller(consistent: bool = True):
+    """A 1-reference, 2-actuator FxLMS file: its frozen FIR is W (or, if not consistent, W halved)."""
+    from avis_design.adaptive import fxlms
+
+    fs = 2000.0
+    rng = np.random.default_rng(4)
+    fx = fxlms.FxLMS(1, 2, 2, n_w=4, n_v=16, mu_w=1e-3, mu_v=1e-2, aux_std=0.01)
+    fx.W[...] = rng.standard_normal(fx.W.shape) * 0.1
+    fx.V[...] = rng.standard_normal(fx.V.shape) * 0.01
+    taps = fx.W[:, 0, :] * (1.0 if consistent else 0.5)  # F_m(k) = sum_j W[m, 0, j] u(k - j)
+    A = np.eye(3, k=-1)
+    B = np.eye(3, 1)
+    sys = control.ss(A, B, taps[:, 1:], taps[:, :1], 1 / fs)
+    section = {**fx.state_dict(), "kind": "fxlms", "fs_hz": fs, "reference_names": ["u_ref"],
+               "error_names": ["a1", "a2"], "error_units": ["m/s^2", "m/s^2"], "actuator_names": ["F1", "F2"]}
+    return Controller(sys, "fxlms", "test", (Signal("u_ref", "1"),), (Signal("F1", "N"), Signal("F2", "N")),
+                      {}, adaptation=section), fs
+
+
+@pytest.mark.parametrize("consistent", [True, False])
+def test_verify_checks_the_adaptation_section_against_the_coefficients(tmp_path, consistent):
+    ctrl, fs = _fxlms_controller(consistent)
+    path = export.write_json(ctrl, tmp_path / "fx.json", fs_hz=fs)
+    rep = verify(path, n_samples=600)
+    steps = {name: (ok, detail) for name, ok, detail in rep.steps}
+    assert steps["adaptation: frozen"][0] is consistent, steps["adaptation: frozen"][1]
+    assert steps["adaptation: bounded"][0] is True
+    assert rep.passed is consistent
+
+
+def test_verify_without_adaptation_has_no_adaptation_steps(tmp_path):
+    path = export.write_json(lead_lag(), tmp_path / "ll.json", fs_hz=10_000.0)
+    assert not [name for name, _, _ in verify(path, n_samples=500).steps if name.startswith("adaptation")]

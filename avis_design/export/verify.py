@@ -13,13 +13,19 @@ Steps, each reported pass/fail:
 4. sines: the same comparison for sines at six frequencies from fs/2000 to fs/20, one
    input at a time (both responses from rest, so transients, lightly damped controller
    modes and integrators are in both);
-5. input size: a wrong-sized input is refused by the runtime.
+5. input size: a wrong-sized input is refused by the runtime;
+6. adaptation (files with an ``adaptation`` section only): the adaptive runtime fed no
+   error samples gives exactly the fixed coefficients' output (relative 1e-12: the
+   section's initial weights are the exported filter); fed a random error record (std 1 in
+   the error units, not a plant's response: a stress test) its outputs and weights stay
+   finite -- a divergence is stopped with the sample reported, never a NaN.
 
 scipy and python-control simulate; the comparison and report are ours.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -101,6 +107,8 @@ def verify(path, *, n_samples: int = 4000, chirp_tol: float = 0.05) -> VerifyRep
         report.add("sines", worst <= chirp_tol,
                    f"sine responses vs continuous design, fs/2000..fs/20: worst relative RMS deviation "
                    f"{worst:.3e} at {at:.4g} Hz (tol {chirp_tol:g})")
+    if f.adaptation is not None:
+        _adaptation_check(report, path, rt, n_samples)
     try:
         rt.reset()
         rt.step(np.zeros(rt.ninputs + 1))
@@ -136,3 +144,26 @@ def _sine_check(rt, cont, *, n_freq: int = 6, periods: int = 4) -> tuple[float, 
             if dev > worst:
                 worst, at = dev, float(f)
     return worst, at
+
+
+def _adaptation_check(report: VerifyReport, path, rt, n_samples: int) -> None:
+    """Step 6 of the module docstring, on the adaptive runtime ``rt`` of the file at ``path``."""
+    from avis_design import runtime
+
+    rng = np.random.default_rng(0)
+    U = rng.standard_normal((n_samples, rt.ninputs))
+    fixed = runtime.load(path, adaptive=False).run(U)
+    dev = _rel(rt.run(U), fixed)
+    report.add("adaptation: frozen", dev <= 1e-12,
+               f"{rt.kind} runtime without error samples vs the fixed coefficients: relative deviation {dev:.2e}")
+    E = rng.standard_normal((n_samples, rt.nerrors))
+    with warnings.catch_warnings():  # the divergence stop is reported below, not warned about
+        warnings.simplefilter("ignore", RuntimeWarning)
+        Y = rt.run(U, E)
+    finite = bool(np.all(np.isfinite(Y)) and all(np.all(np.isfinite(w)) for w in rt.weights.values()))
+    stopped = getattr(rt, "diverged_at", None)
+    report.add("adaptation: bounded", finite,
+               f"{n_samples} samples with a random error record ({', '.join(rt.error_names)}): outputs and weights "
+               f"finite: {finite}; " + (f"divergence stopped at sample {stopped}" if stopped is not None
+                                       else "no divergence"))
+    rt.reset()
