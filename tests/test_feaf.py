@@ -2,8 +2,6 @@
 with the seed-test mismatch, divergence detection, the ``feaf`` design and the notebook."""
 
 import json
-import os
-import runpy
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +9,6 @@ import pytest
 import scipy.signal
 
 from avis_design.adaptive import feaf
-
-NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "feaf.py"
 
 
 @pytest.fixture(scope="module")
@@ -211,23 +207,13 @@ def test_feaf_design_exports_with_setup_and_adaptation_section(stage_rig, tmp_pa
     assert np.max(np.abs(rt.run(U) - Y)) <= 1e-10 * np.max(np.abs(Y))
 
 
-def test_notebook_executes(tmp_path, monkeypatch):
-    monkeypatch.setenv("AVIS_NOTEBOOK_OUT", str(tmp_path))
+def test_notebook_executes(run_notebook, monkeypatch):
     monkeypatch.setenv("AVIS_FEAF_DURATION_S", "3")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    runpy.run_path(str(NOTEBOOK), run_name="__main__")
+    out = run_notebook("feaf.py")
     for name in ("feaf_psd.png", "feaf_weights.png"):
-        assert (tmp_path / name).stat().st_size > 10_000
-    table = (tmp_path / "feaf_attenuation.txt").read_text()
+        assert (out / name).stat().st_size > 10_000
+    table = (out / "feaf_attenuation.txt").read_text()
     assert "seed Table 1" in table and "2.4e+06" in table.replace("2400000.0", "2.4e+06")
-    assert os.environ["AVIS_FEAF_DURATION_S"] == "3"
-
-
-def test_notebook_is_percent_format():
-    jupytext = pytest.importorskip("jupytext")
-    nb = jupytext.read(NOTEBOOK)
-    kinds = [c.cell_type for c in nb.cells]
-    assert kinds.count("markdown") >= 4 and kinds.count("code") >= 5
 
 
 def test_adaptation_filters_equal_the_simulation_signals(setup):

@@ -42,12 +42,12 @@ def test_notebook_executes_and_writes_its_figures(notebook, run_notebook):
         assert path.stat().st_size > 10_000, name
 
 
-@pytest.mark.parametrize("notebook", sorted(TABLE))
+@pytest.mark.parametrize("notebook", sorted({**TABLE, **ELSEWHERE}))
 def test_notebook_is_percent_format(notebook):
     jupytext = pytest.importorskip("jupytext")
     nb = jupytext.read(NOTEBOOKS / notebook)
     assert nb.metadata["jupytext"]["text_representation"]["format_name"] == "percent"
     kinds = [c.cell_type for c in nb.cells]
-    _, n_md, n_code = TABLE[notebook]
+    _, n_md, n_code = TABLE.get(notebook, ((), 4, 4))
     assert kinds.count("markdown") >= n_md and kinds.count("code") >= n_code
     assert nb.cells[0].cell_type == "markdown" and nb.cells[0].source.startswith("# ")
