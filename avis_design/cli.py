@@ -333,6 +333,12 @@ def sweep(rig, params, quantity, out, scheduler, workers, sample, seed, controll
                            seed=seed, controller=controller, ties=list(ties), f_hz=f_hz, echo=click.echo)
     if getattr(result, "failed", None) is not None and len(result.failed):
         raise VerdictError(f"{len(result.failed)} point(s) failed; their errors are recorded in {out}")
+    if quantity == "robust_mc":
+        from avis_design.sweep import robust_mc_report
+
+        if not robust_mc_report(result)[1]:
+            raise VerdictError("Monte Carlo and mu disagree (a sample beat mu's guarantee or the certified set "
+                               "held an unstable sample): see the table above")
 
 
 @main.command()

@@ -21,12 +21,17 @@ Quantities (:data:`QUANTITIES`, or any :class:`Quantity` / :class:`FunctionQuant
                  ``-max Re(p)`` (1/s), stability flag, peak transmissibility and peak
                  compliance (and their frequencies) on a frequency grid, per pair;
 ``hinf_gamma``   exact closed-loop H-infinity norm of each transmissibility channel
-                 (``synthesis.norms.hinf_norm``; inf when unstable).
+                 (``synthesis.norms.hinf_norm``; inf when unstable);
+``robust_mc``    the sampled box as exact real-parametric LFT of a designed controller's loop:
+                 mu bounds once (caller side), per point the normalised perturbation size,
+                 stability, peak transmissibility and its ratio to the certified worst-case
+                 gain (:class:`RobustMonteCarlo`, :mod:`avis_design.robust.montecarlo`).
 
 Execution: the symbolic model is derived once (on the caller's side), shipped once to
 every worker (``scatter(broadcast=True)``) and evaluated with its lambdified numeric
-function; a task is a *chunk* of points (never a frequency point: the quantity is
-vectorised over frequency per point).  An exception at a point is caught and recorded in
+function (compiled once per process and model, cached across sweeps); a task is a *chunk*
+of points (never a frequency point: the quantity is vectorised over frequency per point)
+and returns its tidy table built on the worker, so the caller's process only collects.  An exception at a point is caught and recorded in
 the ``error`` column; the sweep goes on.
 
 Output (``out``): a tidy table ``<out>`` (``.parquet`` or ``.csv``) assembled from the
@@ -63,7 +68,7 @@ from avis_design.units import UnitError, to_si
 
 __all__ = [
     "Axis", "Distribution", "parse_param", "Quantity", "NaturalFrequencies", "InsertionLoss", "ClosedLoop",
-    "HinfGamma", "FunctionQuantity", "QUANTITIES", "make_quantity", "SweepSpec", "SweepResult", "run_sweep",
+    "HinfGamma", "RobustMonteCarlo", "robust_mc_report", "FunctionQuantity", "QUANTITIES", "make_quantity", "SweepSpec", "SweepResult", "run_sweep",
     "load_result", "summarize", "sweep_command", "SweepError", "local_cluster",
 ]
 
@@ -192,6 +197,14 @@ class Quantity:
 
     def prepare(self, rig, model) -> "Quantity":
         return self
+
+    def prepare_spec(self, rig, model, spec: "SweepSpec") -> "Quantity":
+        """:meth:`prepare` for a quantity that needs the sweep's points (e.g. their ranges)."""
+        return self.prepare(rig, model)
+
+    def info(self) -> dict:
+        """Results of :meth:`prepare` worth keeping in the manifest (not fingerprinted)."""
+        return {}
 
     def variables(self) -> dict[str, tuple[str, ...]]:
         raise NotImplementedError
@@ -433,8 +446,139 @@ class FunctionQuantity(Quantity):
                 "coords": {k: np.asarray(v).tolist() for k, v in self._coords.items()}}
 
 
+class RobustMonteCarlo(ClosedLoop):
+    """Monte Carlo of a designed controller against its mu guarantee
+    (:mod:`avis_design.robust.montecarlo`).
+
+    The uncertainty set is the box the sweep samples: every ``uniform:LO:HI`` distribution
+    (or a grid axis, ``[min, max]``) is a real parametric block of an exact LFT of the loop.
+    :meth:`prepare_spec` (caller side, once) designs the controller, builds the LFT and runs
+    mu analysis (robust stability, worst-case transmissibility of ``pair``); every point then
+    reports ``delta_norm`` (``max |delta_i|``), ``certified`` (``delta_norm < 1/mu_upper``),
+    ``stability_margin`` (``-max Re p``, 1/s), ``stable``, ``peak_transmissibility`` (on the mu
+    grid) and its frequency, and ``bound_ratio`` = max over the grid of sampled gain /
+    certified worst-case gain (must be <= 1; NaN outside the performance ball).
+    ``normal:`` distributions are refused: mu needs a bounded set.
+    """
+
+    name = "robust_mc"
+
+    def __init__(self, controller: str | None = None, f_hz=None, pairs=None, mu_method: str = "lmi"):
+        super().__init__(controller, f_hz, pairs)
+        self.f_hz = None if f_hz is None else _f_grid(f_hz)
+        self.mu_method = mu_method
+        self.ranges: dict = {}
+        self.loop = self.omega = self.perf_omega = self.upper = None
+        self.bounds: dict = {}
+
+    def prepare(self, rig, model):
+        raise SweepError("quantity 'robust_mc' needs the sweep's parameter ranges (run it through run_sweep)")
+
+    def prepare_spec(self, rig, model, spec):
+        from avis_design import designs
+        from avis_design.robust import montecarlo as mc
+
+        if spec.ties:
+            raise SweepError("quantity 'robust_mc': ties are not supported (each parameter is its own uncertain block)")
+        ranges = {}
+        for d in spec.distributions:
+            if d.kind != "uniform":
+                raise SweepError(f"quantity 'robust_mc': parameter '{d.name}' is {d.kind}:, an unbounded set that mu "
+                                 "cannot analyse; give it as uniform:LO:HI")
+            ranges[d.name] = (d.a, d.b)
+        for a in spec.axes:
+            if not max(a.values) > min(a.values):
+                raise SweepError(f"quantity 'robust_mc': axis '{a.name}' has a single value; no range to analyse")
+            ranges[a.name] = (min(a.values), max(a.values))
+        kinds = designs.available(rig.id)
+        if not kinds:
+            raise SweepError(f"quantity '{self.name}' needs a designed controller; rig '{rig.id}' has none")
+        kind = self.controller_kind or ("skyhook" if "skyhook" in kinds else kinds[0])
+        out = RobustMonteCarlo(kind, self.f_hz, self.pairs, self.mu_method)
+        out.ranges = ranges
+        out.controller = designs.design(rig, kind).controller
+        pair = tuple(self.pairs[0]) if self.pairs else None
+        try:
+            out.loop = mc.parametric_loop(model, out.controller, ranges, pair=pair)
+        except ValueError as exc:
+            raise SweepError(f"quantity 'robust_mc': {exc}") from None
+        out.pairs = ((out.loop.perf_input[:-4], out.loop.perf_output[:-4]),)
+        if self.f_hz is None:
+            out.omega = mc.default_omega(out.loop)
+        else:  # the given grid, plus 0 and the exact crossing frequencies (real mu needs them)
+            cross = [wc for _, wc in mc.crossing_frequencies(out.loop)]
+            out.omega = np.unique(np.concatenate([[0.0], 2 * np.pi * self.f_hz, cross]))
+        rs, wcg, rho = mc.mu_bounds(out.loop, out.omega, mu_method=self.mu_method)
+        out.upper, out.perf_omega = wcg.upper, wcg.omega
+        out.bounds = {"certified_radius": float(rs.margin_lower), "destabilising_radius": float(rs.margin_upper),
+                      "perf_radius": float(rho), "guaranteed_peak": float(wcg.peak_upper),
+                      "lower_bound_peak": float(wcg.peak_lower), "nominal_peak": float(np.max(wcg.nominal)),
+                      "n_omega": int(len(out.omega)), "blocks": [[-r, 0] for r in out.loop.ranks]}
+        return out
+
+    def variables(self):
+        return {"delta_norm": (), "certified": (), "stability_margin": (), "stable": (),
+                "peak_transmissibility": (), "peak_transmissibility_hz": (), "bound_ratio": ()}
+
+    def coords(self):
+        return {}
+
+    def evaluate(self, model, values):
+        from avis_design.robust.montecarlo import evaluate_samples
+
+        loop = self.loop
+        delta = loop.to_delta({n: values[n] for n in loop.names})
+        ev = evaluate_samples(loop, delta, self.perf_omega)
+        g = ev["gain"][0]
+        dn = float(ev["delta_norm"][0])
+        k = int(np.argmax(g))
+        ratio = float(np.max(g / self.upper)) if dn <= self.bounds["perf_radius"] else np.nan
+        return {"delta_norm": np.float64(dn), "certified": np.float64(dn < self.bounds["certified_radius"]),
+                "stability_margin": np.float64(-ev["spectral_abscissa"][0]), "stable": np.float64(ev["stable"][0]),
+                "peak_transmissibility": np.float64(g[k]),
+                "peak_transmissibility_hz": np.float64(self.perf_omega[k] / (2 * np.pi)),
+                "bound_ratio": np.float64(ratio)}
+
+    def info(self):
+        return dict(self.bounds)
+
+    def describe(self):
+        f = self.f_hz
+        return {"name": self.name, "controller": self.controller_kind, "pairs": [list(p) for p in self.pairs or ()],
+                "ranges": {k: list(v) for k, v in sorted(self.ranges.items())}, "mu_method": self.mu_method,
+                "f_hz": None if f is None else [float(f[0]), float(f[-1]), int(f.size)]}
+
+
+def robust_mc_report(result: "SweepResult") -> tuple[list[str], bool]:
+    """Lines comparing a ``robust_mc`` sweep with its mu bounds, and the verdict (True:
+    no certified sample unstable, no sample above the certified worst-case gain)."""
+    b = result.manifest.get("quantity_info", {})
+    t = result.table[result.table["error"].isna()]
+    v = {name: g.set_index("point")["value"] for name, g in t.groupby("variable")}
+    if not b or "stable" not in v:
+        return ["no robust_mc results"], False
+    stable, cert = v["stable"] > 0.5, v["certified"] > 0.5
+    dn, peak, ratio = v["delta_norm"], v["peak_transmissibility"], v["bound_ratio"]
+    bad_cert = int((cert & ~stable).sum())
+    unstable = dn[~stable]
+    in_ball = ratio.notna()
+    worst = float(peak[in_ball].max()) if in_ball.any() else np.nan
+    max_ratio = float(ratio[in_ball].max()) if in_ball.any() else np.nan
+    ok = bad_cert == 0 and not (max_ratio > 1 + 1e-9)
+    lines = [f"mu: certified radius 1/mu_upper = {b['certified_radius']:.4g}, destabilising radius 1/mu_lower = "
+             f"{b['destabilising_radius']:.4g} (||delta||_inf, blocks {b['blocks']}, {b['n_omega']} frequencies)",
+             f"samples: {len(stable)}, {int(cert.sum())} inside the certified radius ({bad_cert} of them unstable), "
+             f"{int((~stable).sum())} unstable"
+             + (f" (smallest ||delta|| {float(unstable.min()):.4g})" if len(unstable) else ""),
+             f"peak transmissibility on ||delta|| <= {b['perf_radius']:.3g}: sampled worst {worst:.4g}, guaranteed "
+             f"{b['guaranteed_peak']:.4g} (mu lower bound {b['lower_bound_peak']:.4g}); sampled worst "
+             f"{worst / b['guaranteed_peak']:.3f} of the guarantee; max per-frequency ratio {max_ratio:.4g}",
+             f"verdict: {'consistent' if ok else 'INCONSISTENT'}"]
+    return lines, ok
+
+
 QUANTITIES: dict[str, type] = {"modes": NaturalFrequencies, "L2": InsertionLoss, "closed_loop": ClosedLoop,
-                               "hinf_gamma": HinfGamma}
+                               "hinf_gamma": HinfGamma, "robust_mc": RobustMonteCarlo}
 
 
 def make_quantity(quantity, **options) -> Quantity:
@@ -509,10 +653,41 @@ class _Job:
     model: Any
     quantity: Quantity
     ties: dict
+    model_key: str = ""  # fingerprint of the symbolic model: the compiled function is cached per process
+
+
+# Per-process cache of lambdified model functions (model_key -> the model's _compiled dict):
+# a worker compiles a model once for all the sweeps it runs, not once per sweep (~0.1-0.2 s each).
+_COMPILED: dict[str, dict] = {}
+
+
+def _model_key(model) -> str:
+    parts = [model.name, model.method, *(str(getattr(model, k)) for k in ("M", "D", "K", "B", "K0", "D0")),
+             str(model.parameters), *(f"{s.name}{s.Cq}{s.Cv}" for s in model.sensors)]
+    return hashlib.sha256("\x00".join(parts).encode()).hexdigest()
+
+
+def _attach_compiled(job: _Job) -> None:
+    if not job.model_key:
+        return
+    shared = _COMPILED.setdefault(job.model_key, job.model._compiled)
+    if shared is not job.model._compiled:
+        object.__setattr__(job.model, "_compiled", shared)  # frozen dataclass: as with_values() does
+
+
+def _evaluate_chunk_table(job: _Job, ids: np.ndarray, columns: dict[str, np.ndarray]) -> dict:
+    """:func:`_evaluate_chunk` plus its tidy table, built on the worker: the caller's process
+    only concatenates (building it there cost ~0.15 s per L2 chunk on the caller's core, which
+    the second worker needs)."""
+    res = _evaluate_chunk(job, ids, columns)
+    res["table"] = _chunk_table(res, job.quantity)
+    res["values"] = None  # in the table now: do not ship twice
+    return res
 
 
 def _evaluate_chunk(job: _Job, ids: np.ndarray, columns: dict[str, np.ndarray]) -> dict:
     """Evaluate a chunk of points; a failing point gets NaN values and its error text."""
+    _attach_compiled(job)
     q = job.quantity
     coords = q.coords()
     shapes = {v: tuple(len(coords[d]) for d in dims) for v, dims in q.variables().items()}
@@ -592,6 +767,7 @@ class SweepResult:
     path: Path | None = None
     computed: int = 0  # points evaluated by this call (the rest came from an earlier run)
     seconds: float = 0.0
+    busy_seconds: float = 0.0  # sum over chunks of their evaluation time (worker side)
 
     @property
     def n_points(self) -> int:
@@ -800,7 +976,7 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
     if tied_swept:
         raise SweepError(f"parameters {sorted(tied_swept)} are both swept and tied")
     model = rig.derive(method)
-    q = make_quantity(quantity, **quantity_options).prepare(rig, model)
+    q = make_quantity(quantity, **quantity_options).prepare_spec(rig, model, spec)
     units = {n: rig.parameters[n].unit for n in spec.names}
     manifest = {"format": "avis-sweep", "format_version": 1, "rig": rig.id, "rig_path": str(rig.path),
                 "rig_values": rig.values, "method": method, "spec": spec.describe(), "quantity": q.describe(),
@@ -808,6 +984,7 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
                 "variables": {k: list(v) for k, v in q.variables().items()},
                 "coords": {k: np.asarray(v).tolist() for k, v in q.coords().items()}}
     manifest["fingerprint"] = _fingerprint(manifest)
+    manifest["quantity_info"] = q.info()
     columns = spec.columns()
 
     done_tables: list[pd.DataFrame] = []
@@ -834,13 +1011,16 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
     todo = np.array([i for i in range(spec.n_points) if i not in done_ids], dtype=int)
     total, n_done = spec.n_points, len(done_ids)
     n_failed = sum(int(t.drop_duplicates("point")["error"].notna().sum()) for t in done_tables)
-    job = _Job(dataclasses.replace(model), q, ties)  # a copy without the compiled function: it pickles
+    job = _Job(dataclasses.replace(model), q, ties, _model_key(model))  # a copy without the compiled function: it pickles
     t0 = time.perf_counter()
     computed = 0
 
+    busy = 0.0
+
     def accept(res):
-        nonlocal n_done, n_failed, computed
-        table = _chunk_table(res, q)
+        nonlocal n_done, n_failed, computed, busy
+        busy += float(res["seconds"])
+        table = res["table"] if "table" in res else _chunk_table(res, q)
         if parts is not None:
             ids = res["ids"]
             _write_table(table, parts / f"part-{int(ids[0]):09d}-{int(ids[-1]):09d}.parquet")
@@ -857,7 +1037,7 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
         table = table.sort_values("point", kind="stable").reset_index(drop=True)
         if final is not None:
             _write_table(table, final)
-        return SweepResult(table, manifest, final, computed, time.perf_counter() - t0)
+        return SweepResult(table, manifest, final, computed, time.perf_counter() - t0, busy)
 
     if progress:
         progress(n_done, total, n_failed)
@@ -874,7 +1054,7 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
                     from dask.distributed import as_completed
 
                     [job_f] = ex.client.scatter([job], broadcast=True, hash=False)
-                    futures = [ex.client.submit(_evaluate_chunk, job_f, ids, {k: v[ids] for k, v in columns.items()},
+                    futures = [ex.client.submit(_evaluate_chunk_table, job_f, ids, {k: v[ids] for k, v in columns.items()},
                                                 pure=False) for ids in pieces]
                     try:
                         for fut in as_completed(futures):
@@ -940,7 +1120,8 @@ def sweep_command(rig: str, params: Sequence[str], quantity: str, out, scheduler
     """``avis-design sweep``: run (or resume) a sweep and write ``out`` (.parquet/.csv).
 
     ``params``: ``["NAME=START:STOP:N [UNIT]", ...]`` (or ``uniform:``/``normal:`` with
-    ``sample``); ``quantity``: modes | L2 | closed_loop | hinf_gamma; ``scheduler``: None
+    ``sample``); ``quantity``: modes | L2 | closed_loop | hinf_gamma | robust_mc (then the
+    comparison with mu's bounds and its verdict are printed too); ``scheduler``: None
     (LocalCluster of ``workers``), ``"serial"`` or a dask address; ``controller``: design
     kind for closed_loop/hinf_gamma; ``ties``: ``["eta_m4=eta_m3", ...]``; ``f_hz``:
     ``"START:STOP:STEP"`` frequency grid for L2 / closed_loop.  Prints a summary (with
@@ -968,4 +1149,7 @@ def sweep_command(rig: str, params: Sequence[str], quantity: str, out, scheduler
     if sample is not None:
         with pd.option_context("display.width", 160, "display.max_columns", 20):
             echo(summarize(res).to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    if quantity == "robust_mc":
+        for line in robust_mc_report(res)[0]:
+            echo(line)
     return res

@@ -3,7 +3,8 @@
 Prints
 * wall time of the map on a dask LocalCluster with 1 and with 2 worker processes
   (:func:`avis_design.sweep.local_cluster`: one thread each, no worker profiler; workers
-  warmed up by a small sweep first, so imports are not timed) and
+  warmed up by a small sweep first, so imports and the model's lambdify -- cached per
+  process -- are not timed; the tidy chunk tables are built on the workers) and
   the speed-up (goal >= 1.8x with 2 workers);
 * map points (eta_m3, f) per second of the serial sweep (vectorised over f per eta_m3)
   against a plain Python loop over the map points (one insertion_loss_L2 call per
@@ -37,12 +38,14 @@ def main() -> None:
     f = two_path.frequency_grid()
     params = [f"eta_m3=0.1:2.0:{args.n_eta}"]
     n_map = args.n_eta * f.size
-    print(f"L2 map: {args.n_eta} eta_m3 x {f.size} frequencies = {n_map} points; {os.cpu_count()} CPUs")
+    print(f"L2 map: {args.n_eta} eta_m3 x {f.size} frequencies = {n_map} points; {os.cpu_count()} CPUs; "
+          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} (other processes skew the ratio)")
 
     t = time.perf_counter()
     serial = sweep.run_sweep(rig, params, "L2", scheduler="serial")
     t_serial = time.perf_counter() - t
-    print(f"serial sweep           : {t_serial:7.2f} s  {n_map / t_serial:12.0f} map points/s")
+    print(f"serial sweep           : {t_serial:7.2f} s  {n_map / t_serial:12.0f} map points/s"
+          f"  (evaluation {serial.busy_seconds:.2f} s)")
 
     times = {}
     for n in (1, 2):
@@ -52,9 +55,13 @@ def main() -> None:
             res = sweep.run_sweep(rig, params, "L2", client=client)
             times[n] = time.perf_counter() - t
             same = np.array_equal(res.dataset()["L2_dB"].values, serial.dataset()["L2_dB"].values)
+            # busy = worker-side evaluation time: busy / (n wall) near 1 means no scheduler or
+            # caller-side overhead; a low value with slow chunks means the cores were shared
             print(f"dask, {n} worker(s)     : {times[n]:7.2f} s  {n_map / times[n]:12.0f} map points/s"
-                  f"  (equal to serial: {same})")
-    print(f"speed-up 2 vs 1 worker : {times[1] / times[2]:7.2f}x  (goal >= 1.8x)")
+                  f"  (equal to serial: {same}; workers busy {res.busy_seconds:.2f} s = "
+                  f"{res.busy_seconds / (n * times[n]):.0%} of {n} x wall)")
+    print(f"speed-up 2 vs 1 worker : {times[1] / times[2]:7.2f}x  (goal >= 1.8x); load average now "
+          f"{os.getloadavg()[0]:.2f}")
 
     eta = np.linspace(0.1, 2.0, args.n_eta)
     t = time.perf_counter()

@@ -142,3 +142,50 @@ ax.set(xlabel="frequency [Hz]", ylabel="|T| z0 -> z", title="tcn25: transmissibi
 ax.legend()
 fig.tight_layout()
 fig.savefig(OUT / "tcn25_designs.png", dpi=110)
+
+# %% [markdown]
+# ## Monte Carlo against the mu guarantee
+#
+# tcn25 with its H-infinity controller; the motor constant `tau1` (nominal -10 N/V) anywhere
+# in [-120, -2] N/V: one real scalar block of an exact LFT (`robust/montecarlo.py`), so mu's
+# Delta set *is* the sampled box.  mu certifies stability for `|delta| < 1/mu_upper`; the
+# worst-case transmissibility z0 -> z is bounded on the certified ball.  400 uniform samples
+# of the same box are evaluated exactly: none inside the certified radius is unstable, and
+# none beats the worst-case bound (the sampled worst is printed as a fraction of it).  One
+# motor of eight hardly moves the transmissibility (its peak sits at the grid's low end,
+# 0.1 Hz), so the samples crowd at the bound; the stability side is where tau1 bites.
+
+# %%
+from avis_design import designs as _designs_mc
+from avis_design.robust import montecarlo as mc
+
+tcn_hinf = _designs_mc.design(tcn, "hinf").controller
+box = {"tau1": (-120.0, -2.0)}
+loop = mc.parametric_loop(tcn_model, tcn_hinf, box)
+w_mc = np.unique(np.concatenate([[0.0], 2 * np.pi * np.logspace(-1, 2.5, 6),
+                                 [wc for _, wc in mc.crossing_frequencies(loop)]]))
+mcr = mc.monte_carlo_mu(tcn_model, tcn_hinf, box, 400, loop=loop, omega=w_mc, mu_method="osborne", seed=0)
+print(mcr)
+assert mcr.consistent
+fig_mc = mcr.figures
+print(f"sampled worst {fig_mc['sampled_over_guarantee']:.3f} of the guarantee; smallest unstable |delta| "
+      f"{fig_mc['sampled_unstable_min_radius']:.4f} vs certified {fig_mc['certified_radius']:.4f}")
+
+fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+ball = mcr.covered & (mcr.delta_norm <= mcr.perf_radius)
+ax[0].hist(mcr.peak[ball], bins=30, color="0.6", label=f"samples, |delta| <= {mcr.perf_radius:.3f}")
+ax[0].axvline(mcr.wcg.peak_upper, color="C3", label="mu: guaranteed worst case (upper)")
+ax[0].axvline(mcr.wcg.peak_lower, color="C0", ls="--", label="mu: lower bound (a real delta)")
+ax[0].set(xlabel="peak |T| z0 -> z on the grid", ylabel="samples", title="peak transmissibility")
+ax[0].legend(fontsize=8)
+d1 = mcr.delta[:, 0]
+ax[1].plot(d1[mcr.stable], -mcr.spectral_abscissa[mcr.stable], "C2.", ms=4, label="stable")
+ax[1].plot(d1[~mcr.stable], -mcr.spectral_abscissa[~mcr.stable], "C3x", ms=4, label="unstable")
+for s in (-1, 1):
+    ax[1].axvline(s * mcr.certified_radius, color="k", lw=0.8)
+ax[1].axhline(0, color="0.5", lw=0.5)
+ax[1].set(xlabel="delta (tau1 normalised)", ylabel="stability margin -max Re p [1/s]",
+          title="certified |delta| < 1/mu (black)")
+ax[1].legend(fontsize=8)
+fig.tight_layout()
+fig.savefig(OUT / "robust_mc.png", dpi=110)

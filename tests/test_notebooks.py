@@ -19,7 +19,7 @@ TABLE = {
     "cubic_hexapod.py": (("geometry.png", "frf.png", "fxlms.png"), 4, 4),
     "pid_design.py": (("pid_transmissibility.png", "relay_cascade.png"), 3, 4),
     "hinf_design.py": (("hinf_transmissibility.png",), 3, 4),
-    "mu_design.py": (("ucover.png", "musyn.png"), 3, 4),
+    "mu_design.py": (("ucover.png", "musyn.png", "robust_mc.png"), 3, 4),
 }
 ELSEWHERE = {"feaf.py": "tests/test_feaf.py", "sweeps.py": "tests/test_sweep.py", "fxlms.py": "tests/test_fxlms_design.py"}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

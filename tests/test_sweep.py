@@ -258,3 +258,17 @@ def test_sweep_notebook_is_percent_format():
     nb = jupytext.read(NOTEBOOK)
     kinds = [c.cell_type for c in nb.cells]
     assert kinds.count("markdown") >= 3 and kinds.count("code") >= 4
+
+
+def test_compiled_model_function_is_cached_per_process(sym_rig):
+    """A second sweep of the same model does not lambdify again (workers keep the compiled
+    function across sweeps); the chunks' evaluation time is accounted."""
+    from unittest import mock
+
+    first = sweep.run_sweep(sym_rig, ["eta_m3=0.3:0.4:2"], "L2", f_hz=F_COARSE, scheduler="serial")
+    key = sweep._model_key(sym_rig.derive())
+    assert "f" in sweep._COMPILED[key]
+    with mock.patch("sympy.lambdify", side_effect=AssertionError("lambdified again")):
+        again = sweep.run_sweep(sym_rig, ["eta_m3=0.5:0.6:2"], "L2", f_hz=F_COARSE, scheduler="serial")
+    assert again.failed.empty, again.failed["error"].tolist()
+    assert 0 < first.busy_seconds <= first.seconds
