@@ -22,8 +22,9 @@ Checks (all stored in the controller file under ``"checks"``)
     n * 3.3 %; the default accepts up to third order at fs/10); ZOH adds a half-sample
     delay, |1 - exp(-j w T/2)| ~ w T/2 = 0.31 at fs/10, which the default flags.
 ``sos_vs_ss`` (SOS only)
-    H-infinity-relative deviation of the cascade from the state space of the same discrete
-    controller; above 1e-6 the SOS export is refused.
+    H-infinity-relative deviation of the cascade from the real-Schur state space of the same
+    discrete controller, computed by :func:`avis_design.export.realization.sos_vs_ss`, the very
+    function whose failure makes ``sos_realization`` refuse the SOS export (above 1e-6).
 ``float32``
     The same realisation with every coefficient rounded to float32: its stability (as
     above) and the worst relative deviation of its response from the float64 one on 200
@@ -44,7 +45,7 @@ import numpy as np
 import scipy.signal
 
 from avis_design.export.discretize import continuous_freqresp
-from avis_design.export.realization import SOS_TOL, SOSRealization, StateSpaceRealization, sos_deviation
+from avis_design.export.realization import SOS_TOL, SOSRealization, StateSpaceRealization, sos_vs_ss
 
 UNIT_TOL = 1e-10
 CLUSTER_TOL = 1e-6
@@ -167,10 +168,10 @@ def check_realization(
         "warnings": warnings_,
     }
     if isinstance(realization, SOSRealization) and state_space is not None:
-        dev = sos_deviation(realization, state_space)
-        report["sos_vs_ss"] = {"hinf_relative_deviation": dev, "tolerance": SOS_TOL, "passed": bool(dev <= SOS_TOL)}
-        if dev > SOS_TOL:
-            warnings_.append(f"SOS cascade deviates from the state space by {dev:.3g} (> {SOS_TOL:g})")
+        crit = sos_vs_ss(realization, state_space, SOS_TOL)  # the same criterion sos_realization refuses by
+        report["sos_vs_ss"] = crit
+        if not crit["passed"]:
+            warnings_.append(f"SOS cascade deviates from the state space by {crit['hinf_relative_deviation']:.3g} (> {SOS_TOL:g})")
             report["passed"] = False
     return report
 

@@ -5,11 +5,15 @@ Library use
 * Tustin (bilinear, optionally pre-warped) and ZOH: ``control.sample_system`` (python-control),
   which itself calls ``scipy.signal.cont2discrete``.  Pre-warping is python-control's
   ``prewarp_frequency`` (rad/s); we take it in Hz.
-* Matched pole-zero (SISO only): our own code.  Poles come from ``numpy.linalg.eigvals``,
-  zeros from python-control's invariant zeros (``StateSpace.zeros``, slycot AB08ND: the
-  polynomial route of ``scipy.signal.ss2zpk`` produces spurious huge zeros for strictly
-  proper systems), the discrete state space from ``scipy.signal.zpk2ss``; the gain
-  matching is ours (see :func:`_matched`).
+* Matched pole-zero (SISO only): our own code.  The discrete A is ``scipy.linalg.expm(A dt)``
+  (the exact pole map, no eigenvalues and no polynomial involved), B the ZOH input matrix;
+  zeros come from python-control's invariant zeros (``StateSpace.zeros``, slycot AB08ND:
+  the polynomial route of ``scipy.signal.ss2zpk`` produces spurious huge zeros for strictly
+  proper systems), poles (only to evaluate the target response far from them) from
+  ``numpy.linalg.eigvals``; C, D (a least-squares fit, ``numpy.linalg.lstsq``) and the gain
+  matching are ours (see :func:`_matched`).  Issue 6: the former rebuild through
+  ``scipy.signal.zpk2ss`` (a companion polynomial) turned a stable 7-fold pole at -10 rad/s
+  into |z| = 1.0067 at 2 kHz; with ``expm`` the computed poles stay within 1e-4 of exp(p dt).
 
 Conventions
 -----------
@@ -27,6 +31,7 @@ import math
 
 import control
 import numpy as np
+import scipy.linalg
 import scipy.signal
 
 from avis_design.controller import Controller
@@ -88,27 +93,54 @@ def _ss_resp(A, B, C, D, points: np.ndarray) -> np.ndarray:
     return out
 
 
+def _zoh_pair(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """exp(A dt) and (int_0^dt exp(A s) ds) B from one ``scipy.linalg.expm`` of [[A, B], [0, 0]] dt."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A * dt, B * dt
+    E = scipy.linalg.expm(M)
+    return E[:n, :n], E[:n, n:]
+
+
 def _matched(sys: control.StateSpace, dt: float) -> control.StateSpace:
     """Matched pole-zero equivalent of a continuous SISO system (own implementation).
 
     * every pole p maps to exp(p dt), every finite zero z to exp(z dt);
     * zeros at infinity (relative degree r > 0) map to z = -1 (all r of them, i.e. no extra
-      one-sample delay is introduced: the discrete system is bi-proper);
+      one-sample delay is introduced: the discrete system is bi-proper); so do finite zeros
+      with |z| dt > 50 (spurious, or with an in-band factor 1 - s/z within pi/50 of 1);
     * the real gain is chosen so that the magnitudes agree at s = 0 / z = 1, or, when a pole
       or zero sits at s = 0 (integrator, differentiator), at f_ref = fs/100 (s = j 2 pi f_ref,
       z = exp(j 2 pi f_ref dt)).  Its sign is the one that makes the two responses agree in
       sign of the real part of their ratio.
+
+    Realisation (issue 6): ``A_d = expm(A dt)`` (scipy), whose eigenvalues are exactly the
+    mapped poles exp(p dt) with the Jordan structure of A; ``B_d`` is the ZOH input matrix.
+    ``C_d, D_d`` (own code) are the real least-squares solution of
+    ``C_d (q I - A_d)^-1 B_d + D_d = prod(q - z_d) / prod(q - p_d)`` at 8(n+1) points q on the
+    circle |q| = 2 max(1, |p_d|, |z_d|), away from all poles and zeros (where a cluster's
+    inexact members do not matter, only its symmetric functions do), then scaled by the gain.
+    The earlier rebuild ``scipy.signal.zpk2ss`` put the mapped poles into one companion
+    polynomial: a 7-fold pole at -10 rad/s (z = 0.99501 at 2 kHz) comes back from its
+    rounded coefficients as a root cluster of radius ~eps^(1/7) ~ 0.006, i.e. |z| = 1.0067,
+    and a stable controller was refused as unstable.  ``A_d = expm(A dt) ~ I + A dt`` has
+    couplings of size |A| dt, so its computed eigenvalues stay within ~1e-4 of exp(p dt).
+    A fit residual above 1e-8 (relative) raises ``ValueError``.
     """
     A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+    n = A.shape[0]
     poles = np.linalg.eigvals(A)
     zeros = np.asarray(control.ss(A, B, C, D).zeros(), dtype=complex)
-    zeros = zeros[np.isfinite(zeros)]
+    # zeros beyond 50/dt (25x Nyquist in rad/s) count as at infinity: typically spurious
+    # (rounding-level leading numerator terms), their in-band factor is 1 within pi/50, and
+    # exp(z dt) of a right-half-plane one would overflow
+    zeros = zeros[np.isfinite(zeros) & (np.abs(zeros) * dt <= 50.0)]
     hc_any = _ss_resp(A, B, C, D, 2j * np.pi * np.array([0.01, 0.1, 1.0]) / dt)
     if not np.any(np.abs(hc_any) > 0.0):
         # identically zero transfer function: a zero static gain
         return _ss([], [], [], np.zeros((1, 1)), dt)
     pd = np.exp(poles * dt)
-    zd = np.concatenate([np.exp(zeros * dt), -np.ones(len(poles) - len(zeros))])
+    zd = np.concatenate([np.exp(zeros * dt), -np.ones(n - len(zeros))])
     scale = max(1.0, float(np.max(np.abs(np.concatenate([poles, zeros])), initial=0.0)))
     near_zero = np.any(np.abs(poles) < 1e-9 * scale) or np.any(np.abs(zeros) < 1e-9 * scale)
     if near_zero:
@@ -116,12 +148,33 @@ def _matched(sys: control.StateSpace, dt: float) -> control.StateSpace:
         s_ref, z_ref = 1j * w_ref, np.exp(1j * w_ref * dt)
     else:
         s_ref, z_ref = 0.0 + 0.0j, 1.0 + 0.0j
+    Ad, Bd = _zoh_pair(A, B, dt)
+    radius = 2.0 * max(1.0, float(np.max(np.abs(np.concatenate([pd, zd])), initial=0.0)))
+    q = radius * np.exp(2j * np.pi * (np.arange(8 * (n + 1)) + 0.5) / (8 * (n + 1)))
+    target = np.array([np.prod(qi - zd) / np.prod(qi - pd) for qi in q])
+    if not (np.all(np.isfinite(target)) and np.all(np.isfinite(Ad)) and np.all(np.isfinite(Bd))):
+        raise ValueError(
+            "matched discretisation failed: exp(A dt) or the mapped zeros/poles are not finite "
+            f"(max|pole| dt = {float(np.max(np.abs(poles))) * dt:.3g}); use method='tustin' or 'zoh'"
+        )
+    W = np.column_stack([np.linalg.solve(qi * np.eye(n) - Ad, Bd)[:, 0] for qi in q]).T  # (nq, n)
+    M = np.hstack([W, np.ones((q.size, 1))])
+    Mr, tr = np.vstack([M.real, M.imag]), np.concatenate([target.real, target.imag])
+    colscale = np.linalg.norm(Mr, axis=0)
+    colscale[colscale == 0.0] = 1.0
+    x = np.linalg.lstsq(Mr / colscale, tr, rcond=None)[0] / colscale
+    resid = float(np.max(np.abs(M @ x - target)) / np.max(np.abs(target)))
+    if not resid <= 1e-8:
+        raise ValueError(
+            f"matched discretisation failed: the zeros exp(z dt) cannot be realised on expm(A dt) "
+            f"(relative fit residual {resid:.3g} > 1e-8); use method='tustin' or 'zoh'"
+        )
+    Cd, Dd = x[:n].reshape(1, n), x[n:].reshape(1, 1)
     hc = _ss_resp(A, B, C, D, np.array([s_ref]))[0, 0, 0]
-    hd_unit = np.prod(z_ref - zd) / np.prod(z_ref - pd)
+    hd_unit = _ss_resp(Ad, Bd, Cd, Dd, np.array([z_ref]))[0, 0, 0]
     ratio = hc / hd_unit
     kd = float(np.abs(ratio)) * (1.0 if ratio.real >= 0 else -1.0)
-    Ad, Bd, Cd, Dd = scipy.signal.zpk2ss(zd, pd, kd)
-    return _ss(np.real(Ad), np.real(Bd), np.real(Cd), np.real(Dd), dt)
+    return _ss(Ad, Bd, kd * Cd, kd * Dd, dt)
 
 
 def discretize(controller: Controller, fs_hz: float, method: str = "tustin", prewarp_hz: float | None = None) -> Controller:

@@ -32,6 +32,14 @@ is ``(b0 + b1 z^-1 + b2 z^-2) / (1 + a1 z^-1 + a2 z^-2)``, as in ``scipy.signal.
 For a SISO controller there is one cascade; for a square MIMO controller whose off-diagonal
 transfer functions are identically zero (decoupled) there is one cascade per channel ``i``,
 from input ``i`` to output ``i``.  SOS for a coupled MIMO controller is refused.
+
+Acceptance of a cascade (issue 6, fixed): one function, :func:`sos_vs_ss`, decides, both in
+:func:`sos_realization` (refusal) and in the ``sos_vs_ss`` export check: the H-infinity-relative
+:func:`sos_deviation` of the cascade from the *real-Schur* realisation :func:`ss_realization`.
+Before, the refusal measured against the system's own realisation (e.g. the companion form
+of the old matched discretisation), whose frequency response differs from the Schur one's at
+the 1e-6 level for ill-conditioned 6th/7th-order controllers: a controller was refused at a
+deviation of 1.7e-6 that the documented measure put at 6.4e-7.
 """
 
 from __future__ import annotations
@@ -271,14 +279,15 @@ def sos_realization(sys: control.StateSpace, *, coupling_tol: float = 1e-9, sos_
 
     Raises ``ValueError`` for a MIMO system whose off-diagonal transfer functions are not all
     zero (relative size above ``coupling_tol``, see :func:`offdiagonal_coupling`), and for a
-    cascade whose response deviates from the state space's by more than ``sos_tol``
-    (default :data:`SOS_TOL`, see :func:`sos_deviation`).
+    cascade that fails :func:`sos_vs_ss` with tolerance ``sos_tol`` (default :data:`SOS_TOL`)
+    against ``ss_realization(sys)``: the refusal is exactly ``sos_deviation(sos_realization(sys,
+    sos_tol=np.inf), ss_realization(sys)) > sos_tol`` (the message quotes that number).
     """
     sos_tol = SOS_TOL if sos_tol is None else float(sos_tol)
     A, B, C, D, dt = _system_arrays(sys)
     p, m = D.shape
     if p == 1 and m == 1:
-        return _consistent(SOSRealization((SOSChannel(0, 0, siso_sos(A, B, C, D)),), 1, 1, dt), A, B, C, D, dt, sos_tol)
+        return _consistent(SOSRealization((SOSChannel(0, 0, siso_sos(A, B, C, D)),), 1, 1, dt), sys, sos_tol)
     if p != m:
         raise ValueError(
             f"SOS realisation needs a SISO or square decoupled (diagonal) controller; this one is {p}x{m} "
@@ -299,7 +308,7 @@ def sos_realization(sys: control.StateSpace, *, coupling_tol: float = 1e-9, sos_
         else:
             Ai, Bi, Ci, Di = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), D[[i], :][:, [i]]
         channels.append(SOSChannel(i, i, siso_sos(Ai, Bi, Ci, Di)))
-    return _consistent(SOSRealization(tuple(channels), m, p, dt), A, B, C, D, dt, sos_tol)
+    return _consistent(SOSRealization(tuple(channels), m, p, dt), sys, sos_tol)
 
 
 #: Largest accepted H-infinity-relative deviation of the SOS cascade from the state space.
@@ -320,13 +329,27 @@ def sos_deviation(sos: SOSRealization, ss: StateSpaceRealization) -> float:
     return dev / ref if ref > 0 else dev
 
 
-def _consistent(sos: SOSRealization, A, B, C, D, dt, tol: float) -> SOSRealization:
-    dev = sos_deviation(sos, StateSpaceRealization(A, B, C, D, dt))
-    if not dev <= tol:
+def sos_vs_ss(sos: SOSRealization, ss: StateSpaceRealization, tol: float = SOS_TOL) -> dict:
+    """The SOS acceptance criterion: ``{"hinf_relative_deviation", "tolerance", "passed"}``.
+
+    ``passed`` is ``sos_deviation(sos, ss) <= tol`` (false for NaN).  This one function is both
+    the refusal criterion of :func:`sos_realization` (with ``ss = ss_realization(sys)``, the
+    exported real-Schur state space) and the ``sos_vs_ss`` check of
+    :func:`avis_design.export.checks.check_realization`, so the two cannot disagree.
+    """
+    dev = sos_deviation(sos, ss)
+    return {"hinf_relative_deviation": dev, "tolerance": float(tol), "passed": bool(dev <= tol)}
+
+
+def _consistent(sos: SOSRealization, sys: control.StateSpace, tol: float) -> SOSRealization:
+    # measured against the exported real-Schur realisation, not sys's own (possibly companion,
+    # badly conditioned) one: that is what the runtime's state space and the checks use
+    crit = sos_vs_ss(sos, ss_realization(sys), tol)
+    if not crit["passed"]:
         raise ValueError(
-            f"SOS realisation refused: the cascade deviates from the state space by {dev:.3g} "
-            f"(H-infinity relative, tolerance {tol:g}); its poles/zeros cannot be computed accurately "
-            "from the state space (clustered poles or zeros, e.g. the n-fold zero at z = -1 of a "
-            "Tustin all-pole lowpass); export it with realization='ss'"
+            f"SOS realisation refused: the cascade deviates from the state space by {crit['hinf_relative_deviation']!r} "
+            f"(H-infinity relative, sos_deviation against the real-Schur realisation, tolerance {tol:g}); its "
+            "poles/zeros cannot be computed accurately from the state space (clustered poles or zeros, e.g. the "
+            "n-fold zero at z = -1 of a Tustin all-pole lowpass); export it with realization='ss'"
         )
     return sos
