@@ -1032,9 +1032,12 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
             progress(n_done, total, n_failed)
 
     def finish() -> SweepResult:
-        tables = [t for t in done_tables if len(t)]
+        # chunks are contiguous id ranges: in order of their first point they are usually sorted
+        # already, and a stable sort of a sorted column is the identity (it costs ~0.3 s per 1e6 rows)
+        tables = sorted((t for t in done_tables if len(t)), key=lambda t: int(t["point"].iat[0]))
         table = pd.concat(tables, ignore_index=True) if tables else _empty_table(manifest)
-        table = table.sort_values("point", kind="stable").reset_index(drop=True)
+        if np.any(np.diff(table["point"].to_numpy()) < 0):
+            table = table.sort_values("point", kind="stable").reset_index(drop=True)
         if final is not None:
             _write_table(table, final)
         return SweepResult(table, manifest, final, computed, time.perf_counter() - t0, busy)

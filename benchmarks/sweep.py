@@ -5,28 +5,65 @@ Prints
   (:func:`avis_design.sweep.local_cluster`: one thread each, no worker profiler; workers
   warmed up by a small sweep first, so imports and the model's lambdify -- cached per
   process -- are not timed; the tidy chunk tables are built on the workers) and
-  the speed-up (goal >= 1.8x with 2 workers);
+  the speed-up (goal >= 1.8x with 2 workers), each the best of ``--repeat`` runs;
+* the machine's own ceiling for that speed-up: the same work as a plain loop in one
+  process, then split over two processes at once (multiprocessing, no dask) -- on a VM
+  whose two vCPUs share a physical core or memory bandwidth this is well below 2, and the
+  dask speed-up is reported against it too;
 * map points (eta_m3, f) per second of the serial sweep (vectorised over f per eta_m3)
   against a plain Python loop over the map points (one insertion_loss_L2 call per
   (eta_m3, f), timed on a subset) (goal >= 20x), and against a plain loop over eta_m3
   values without the sweep machinery (its overhead).
 
-Usage: .venv/bin/python benchmarks/sweep.py [--n-eta 96] [--naive 400]
+Usage: .venv/bin/python benchmarks/sweep.py [--n-eta 96] [--naive 400] [--repeat 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import time
 
 import numpy as np
 
 
+def _plain_loop(etas) -> float:
+    """Seconds for the L2 curves at ``etas`` in this process (imports and warm-up not timed)."""
+    from avis_design import rigs, two_path
+
+    model = rigs.load("two-path-symmetric").derive()
+    f = two_path.frequency_grid()
+    two_path.insertion_loss_L2(model, f[:10], eta_m3=0.5, eta_m4=0.5)
+    t = time.perf_counter()
+    for e in etas:
+        two_path.insertion_loss_L2(model, f, eta_m3=e, eta_m4=e)
+    return time.perf_counter() - t
+
+
+def ceiling(n_eta: int, repeat: int) -> float:
+    """Best-of-``repeat`` speed-up of splitting the plain loop over 2 processes (spawned, 1 BLAS thread)."""
+    from avis_design.sweep import WORKER_ENV
+
+    os.environ.update(WORKER_ENV)  # the spawned children inherit one BLAS thread each, like the workers
+    etas = np.linspace(0.1, 2.0, n_eta)
+    ctx = multiprocessing.get_context("spawn")
+    best_one = best_two = float("inf")
+    with ctx.Pool(2) as pool:
+        pool.map(_plain_loop, [etas[:2], etas[:2]])  # warm both children
+        for _ in range(repeat):
+            best_one = min(best_one, pool.apply(_plain_loop, (etas,)))
+            t = time.perf_counter()
+            pool.map(_plain_loop, [etas[::2], etas[1::2]], chunksize=1)
+            best_two = min(best_two, time.perf_counter() - t)
+    return best_one / best_two
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n-eta", type=int, default=96, help="eta_m3 values in the map (default 96)")
     ap.add_argument("--naive", type=int, default=400, help="map points timed in the naive loop (default 400)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per dask measurement, best taken (default 3)")
     args = ap.parse_args()
 
     from dask.distributed import Client
@@ -51,17 +88,23 @@ def main() -> None:
     for n in (1, 2):
         with sweep.local_cluster(n) as lc, Client(lc) as client:
             sweep.run_sweep(rig, ["eta_m3=0.2:0.4:4"], "L2", client=client, chunk_size=1)  # warm-up
-            t = time.perf_counter()
-            res = sweep.run_sweep(rig, params, "L2", client=client)
-            times[n] = time.perf_counter() - t
+            times[n] = float("inf")
+            for _ in range(args.repeat):
+                t = time.perf_counter()
+                res = sweep.run_sweep(rig, params, "L2", client=client)
+                times[n] = min(times[n], time.perf_counter() - t)
             same = np.array_equal(res.dataset()["L2_dB"].values, serial.dataset()["L2_dB"].values)
             # busy = worker-side evaluation time: busy / (n wall) near 1 means no scheduler or
             # caller-side overhead; a low value with slow chunks means the cores were shared
             print(f"dask, {n} worker(s)     : {times[n]:7.2f} s  {n_map / times[n]:12.0f} map points/s"
                   f"  (equal to serial: {same}; workers busy {res.busy_seconds:.2f} s = "
                   f"{res.busy_seconds / (n * times[n]):.0%} of {n} x wall)")
-    print(f"speed-up 2 vs 1 worker : {times[1] / times[2]:7.2f}x  (goal >= 1.8x); load average now "
+    speed_up = times[1] / times[2]
+    print(f"speed-up 2 vs 1 worker : {speed_up:7.2f}x  (goal >= 1.8x); load average now "
           f"{os.getloadavg()[0]:.2f}")
+    c = ceiling(args.n_eta, args.repeat)
+    print(f"machine ceiling        : {c:7.2f}x  (the plain loop split over 2 processes, no dask); "
+          f"dask reaches {speed_up / c:.0%} of it")
 
     eta = np.linspace(0.1, 2.0, args.n_eta)
     t = time.perf_counter()
