@@ -313,8 +313,9 @@ def verify(file: Path) -> None:
 
 @main.command()
 @click.argument("rig")
-@click.option("--param", "params", multiple=True, required=True, metavar="NAME=START:STOP:N [UNIT]",
-              help="Parameter axis (repeatable); with --sample: NAME=uniform:LO:HI or NAME=normal:MEAN:STD.")
+@click.option("--param", "params", multiple=True, metavar="NAME=START:STOP:N [UNIT]",
+              help="Parameter axis (repeatable); with --sample: NAME=uniform:LO:HI, NAME=normal:MEAN:STD, or a "
+                   "bare NAME for the rig file's spread (no --param with --sample: every spread the file gives).")
 @click.option("--quantity", required=True, help="modes, L2, closed_loop, hinf_gamma.")
 @click.option("-o", "--out", "out", type=click.Path(path_type=Path), required=True, help="Result file (.parquet or .csv).")
 @click.option("--scheduler", default=None, help="Dask scheduler address, or 'serial'; default: a local cluster.")
@@ -329,6 +330,8 @@ def sweep(rig, params, quantity, out, scheduler, workers, sample, seed, controll
     """Parameter sweep or Monte Carlo on RIG, on dask; resumable (done points are skipped)."""
     from avis_design.sweep import sweep_command
 
+    if not params and sample is None:
+        raise ValueError("give --param NAME=... (a grid), or --sample N (Monte Carlo over the rig file's spreads)")
     result = sweep_command(rig, list(params), quantity, out, scheduler=scheduler, workers=workers, sample=sample,
                            seed=seed, controller=controller, ties=list(ties), f_hz=f_hz, echo=click.echo)
     if getattr(result, "failed", None) is not None and len(result.failed):

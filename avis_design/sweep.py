@@ -132,15 +132,30 @@ def _number(text: str, where: str) -> float:
         raise SweepError(f"{where}: '{text}' is not a number") from None
 
 
+def rig_spreads(rig) -> list[str]:
+    """Names of the parameters the rig file gives a Monte Carlo ``spread`` (file order)."""
+    return [name for name, p in rig.parameters.items() if getattr(p, "spread", "")]
+
+
 def parse_param(text: str, rig) -> Axis | Distribution:
     """Parse ``NAME=START:STOP:N [UNIT]``, ``NAME=V1,V2,... [UNIT]``,
-    ``NAME=uniform:LO:HI [UNIT]`` or ``NAME=normal:MEAN:STD [UNIT]`` for ``rig``."""
+    ``NAME=uniform:LO:HI [UNIT]`` or ``NAME=normal:MEAN:STD [UNIT]`` for ``rig``; a bare
+    ``NAME`` takes the ``spread`` the rig file gives that parameter."""
     import difflib
 
-    if "=" not in text:
-        raise SweepError(f"parameter '{text}': expected NAME=START:STOP:N (or NAME=uniform:LO:HI, NAME=normal:MEAN:STD)")
-    name, rhs = (s.strip() for s in text.split("=", 1))
     specs = _specs(rig)
+    if "=" not in text:
+        name = text.strip()
+        p = rig.parameters.get(name)
+        if p is not None and p.spread:  # the rig file's own spread
+            return parse_param(f"{name}={p.spread}", rig)
+        if p is not None:
+            raise SweepError(f"parameter '{name}': expected NAME=START:STOP:N, NAME=uniform:LO:HI or "
+                             f"NAME=normal:MEAN:STD (the rig file gives it no spread)")
+        if name not in specs:
+            raise SweepError(f"parameter '{text}': expected NAME=START:STOP:N (or NAME=uniform:LO:HI, "
+                             f"NAME=normal:MEAN:STD, or a NAME whose spread the rig file gives)")
+    name, rhs = (s.strip() for s in text.split("=", 1))
     if name not in specs:
         close = difflib.get_close_matches(name, list(specs), n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
@@ -953,7 +968,8 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
     """Evaluate ``quantity`` at every point of a grid or a random sample of ``rig``'s parameters.
 
     ``rig``: a loaded :class:`~avis_design.rigs.Rig`, an id or a rig-file path.
-    ``params``: strings (see :func:`parse_param`) or :class:`Axis` / :class:`Distribution`.
+    ``params``: strings (see :func:`parse_param`) or :class:`Axis` / :class:`Distribution`;
+    empty with ``sample``: every parameter the rig file gives a ``spread`` (:func:`rig_spreads`).
     ``quantity``: a name in :data:`QUANTITIES` (``quantity_options`` go to its constructor),
     a :class:`Quantity`, or a function ``fn(model, values)`` (see :class:`FunctionQuantity`).
     ``out``: ``.parquet`` / ``.csv`` path; chunk results go to ``<out>.parts/`` as they
@@ -964,6 +980,11 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
     ``progress(points_done, points_total, points_failed)`` is called after every chunk.
     """
     rig = rig if isinstance(rig, _rigs.Rig) else _rigs.load(rig)
+    if not params and sample is not None:  # Monte Carlo over every spread the rig file gives
+        params = rig_spreads(rig)
+        if not params:
+            raise SweepError(f"rig '{rig.id}' gives no parameter a spread: name the parameters to sample "
+                             f"(NAME=uniform:LO:HI or NAME=normal:MEAN:STD)")
     params = [parse_param(p, rig) if isinstance(p, str) else p for p in params]
     ties = dict(ties or {})
     for target, source in ties.items():

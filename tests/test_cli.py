@@ -168,3 +168,12 @@ def test_design_sample_rate_resolution():
         "zeta": 0.4, "sensor": "velocity"}
     with pytest.raises(ValueError, match="has no 'lqr' design"):
         designs.sample_rate_hz("stage-on-avis", "lqr")
+
+
+def test_sweep_monte_carlo_from_the_rig_files_spreads(run, tmp_path):
+    out = tmp_path / "mc.csv"
+    res = run("sweep", "tcn25", "--sample", "3", "--quantity", "modes", "--scheduler", "serial", "-o", str(out))
+    assert res.exit_code == 0, res.output
+    assert "tau8" in out.read_text().splitlines()[0]
+    bare = run("sweep", "tcn25", "--quantity", "modes", "--scheduler", "serial", "-o", str(tmp_path / "x.csv"))
+    assert bare.exit_code == 2 and "--sample N" in bare.output

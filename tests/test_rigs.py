@@ -112,3 +112,46 @@ def test_missing_file():
 def test_unknown_derivation_method(stage_rig):
     with pytest.raises(ValueError, match="unknown derivation method 'hamilton'"):
         stage_rig.derive("hamilton")
+
+
+# -- Monte Carlo spreads in the rig file ------------------------------------------------------------
+SPREAD = ', spread = "uniform:80:100", spread_source = "assumed: +-10 % rubber stiffness" }'
+
+
+def _with_spread(text: str, param: str, tail: str) -> str:
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith(f"{param} ="):
+            assert line.endswith(" }")
+            lines[i] = line[:-2] + tail
+    return "\n".join(lines) + "\n"
+
+
+def test_spread_is_read_in_the_files_unit(tmp_path):
+    k_x = next(line for line in GOOD.splitlines() if line.startswith("k_x ="))
+    assert 'unit = "N/mm"' in k_x  # the spread below is in N/mm
+    rig = rigs.load(write(tmp_path, _with_spread(GOOD, "k_x", SPREAD)))
+    p = rig.parameters["k_x"]
+    assert p.spread == "uniform:80:100 N/mm" and p.spread_source.startswith("assumed:")
+    assert rig.parameters["m_1"].spread == ""
+    from avis_design import sweep
+
+    d = sweep.parse_param("k_x", rig)
+    assert (d.kind, d.a, d.b) == ("uniform", pytest.approx(80e3), pytest.approx(100e3))
+    assert sweep.rig_spreads(rig) == ["k_x"]
+
+
+@pytest.mark.parametrize("tail,needle", [
+    (', spread = "uniform:100:80", spread_source = "assumed: x" }', r"parameters\.k_x\.spread': uniform:LO:HI needs HI > LO"),
+    (', spread = "gauss:1:2", spread_source = "assumed: x" }', r"parameters\.k_x\.spread' must be 'uniform:LO:HI'"),
+    (', spread = "uniform:a:b", spread_source = "assumed: x" }', r"must be numbers"),
+    (', spread = "uniform:-5:100", spread_source = "assumed: x" }', r"parameters\.k_x\.spread LO' must be positive"),
+    (', spread = "normal:90:0", spread_source = "assumed: x" }', r"normal:MEAN:STD needs STD > 0"),
+    (', spread = "uniform:80:100" }', r"missing field 'parameters\.k_x\.spread_source'"),
+    (', spread = "uniform:80:100", spread_source = "trust me" }', r"spread_source' must say where"),
+    (', spread_source = "assumed: x" }', r"spread_source' given without"),
+    (', spred = "uniform:80:100" }', r"unknown key 'parameters\.k_x\.spred'"),
+])
+def test_bad_spread_names_file_and_field(tmp_path, tail, needle):
+    with pytest.raises(RigError, match=r"my_rig\.toml: .*" + needle):
+        rigs.load(write(tmp_path, _with_spread(GOOD, "k_x", tail)))

@@ -272,3 +272,23 @@ def test_compiled_model_function_is_cached_per_process(sym_rig):
         again = sweep.run_sweep(sym_rig, ["eta_m3=0.5:0.6:2"], "L2", f_hz=F_COARSE, scheduler="serial")
     assert again.failed.empty, again.failed["error"].tolist()
     assert 0 < first.busy_seconds <= first.seconds
+
+
+def test_monte_carlo_over_the_rig_files_spreads(tmp_path):
+    """tcn25's file gives spreads (motor constants +-20 %, vertical isolator stiffness +-10 %):
+    --sample without --param draws every one of them, a bare NAME draws just that one."""
+    rig = rigs.load("tcn25")
+    names = sweep.rig_spreads(rig)
+    assert names == ["k13", "k23", "k33", "k43", *[f"tau{i}" for i in range(1, 9)]]
+    res = sweep.run_sweep(rig, [], "modes", sample=5, seed=3, scheduler="serial")
+    ds = res.dataset()
+    for name in names:
+        v, lo_hi = ds[name].values, sorted((0.8 * rig.values[name], 1.2 * rig.values[name])) if name.startswith(
+            "tau") else (0.9 * rig.values[name], 1.1 * rig.values[name])
+        assert np.all((v >= lo_hi[0] - 1e-9) & (v <= lo_hi[1] + 1e-9)) and np.ptp(v) > 0, name
+    one = sweep.run_sweep(rig, ["k13"], "modes", sample=4, seed=3, scheduler="serial").dataset()
+    assert "k13" in one and "tau1" not in one
+    with pytest.raises(sweep.SweepError, match="gives it no spread"):
+        sweep.parse_param("m", rig)
+    with pytest.raises(sweep.SweepError, match="gives no parameter a spread"):
+        sweep.run_sweep("stage-on-avis", [], "modes", sample=3, scheduler="serial")

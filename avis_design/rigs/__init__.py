@@ -66,6 +66,10 @@ class Parameter:
     given: str  # value and unit as written in the file
     source: str
     description: str = ""
+    #: Monte Carlo spread as the sweep reads it, ``"uniform:LO:HI UNIT"`` or
+    #: ``"normal:MEAN:STD UNIT"`` (in the file's unit), or "" if the file gives none
+    spread: str = ""
+    spread_source: str = ""
 
 
 @dataclass(frozen=True)
@@ -212,6 +216,40 @@ def _check_rule(value: float, spec: ParameterSpec, field_name: str, path: Path) 
         raise RigError(f"{path}: field '{field_name}' must be >= 0 ({spec.description or spec.unit}), got {value}")
 
 
+def _spread(entry: dict, unit: str, spec: ParameterSpec, where: str, path: Path) -> tuple[str, str]:
+    """The optional Monte Carlo spread of a parameter entry, checked: ``spread = "uniform:LO:HI"``
+    or ``"normal:MEAN:STD"`` in the entry's unit, with a ``spread_source`` saying why."""
+    if "spread" not in entry:
+        if "spread_source" in entry:
+            raise RigError(f"{path}: field '{where}.spread_source' given without '{where}.spread'")
+        return "", ""
+    text = _require(entry, "spread", str, where + ".", path).strip()
+    why = _require(entry, "spread_source", str, where + ".", path).strip()
+    if not (why.startswith("seed") or why.startswith("assumed:") or why.startswith("standard")):
+        raise RigError(f"{path}: field '{where}.spread_source' must say where the spread comes from "
+                       f"('seed NNN', 'standard' or 'assumed: why'), got {why!r}")
+    parts = text.split(":")
+    if len(parts) != 3 or parts[0] not in ("uniform", "normal"):
+        raise RigError(f"{path}: field '{where}.spread' must be 'uniform:LO:HI' or 'normal:MEAN:STD' "
+                       f"(in {unit}), got {text!r}")
+    try:
+        a, b = float(parts[1]), float(parts[2])
+    except ValueError:
+        raise RigError(f"{path}: field '{where}.spread': '{parts[1]}' and '{parts[2]}' must be numbers") from None
+    lo, hi = to_si(a, unit, spec.unit), to_si(b, unit, spec.unit)  # the unit was checked with the value
+    std = to_si(a + b, unit, spec.unit) - lo  # a standard deviation is a difference: no offset
+    if parts[0] == "uniform":
+        if not hi > lo:
+            raise RigError(f"{path}: field '{where}.spread': uniform:LO:HI needs HI > LO, got {text!r}")
+        for v, label in ((lo, "LO"), (hi, "HI")):
+            _check_rule(v, spec, f"{where}.spread {label}", path)
+    else:
+        if not std > 0:
+            raise RigError(f"{path}: field '{where}.spread': normal:MEAN:STD needs STD > 0, got {text!r}")
+        _check_rule(lo, spec, f"{where}.spread MEAN", path)
+    return f"{text} {unit}", why
+
+
 def parse(text: str, path: Path, source_key: str | None = None) -> Rig:
     """Parse and validate rig-file text; ``path`` is used in error messages.
 
@@ -251,8 +289,9 @@ def parse(text: str, path: Path, source_key: str | None = None) -> Rig:
         if not isinstance(entry, dict):
             raise RigError(f"{path}: field '{where}' must be a table {{ value, unit, source }}, got {entry!r}")
         for key in entry:
-            if key not in ("value", "unit", "source"):
-                raise RigError(f"{path}: unknown key '{where}.{key}' (expected value, unit, source)")
+            if key not in ("value", "unit", "source", "spread", "spread_source"):
+                raise RigError(f"{path}: unknown key '{where}.{key}' (expected value, unit, source; "
+                               f"optional spread, spread_source)")
         value = _require(entry, "value", float, where + ".", path)
         unit = _require(entry, "unit", str, where + ".", path)
         source = _require(entry, "source", str, where + ".", path).strip()
@@ -265,7 +304,9 @@ def parse(text: str, path: Path, source_key: str | None = None) -> Rig:
         except UnitError as exc:
             raise RigError(f"{path}: field '{where}.unit': {exc}") from None
         _check_rule(si, spec, where, path)
-        parameters[name] = Parameter(name, si, spec.unit, f"{value:g} {unit}", source, spec.description)
+        spread, spread_source = _spread(entry, unit, spec, where, path)
+        parameters[name] = Parameter(name, si, spec.unit, f"{value:g} {unit}", source, spec.description, spread,
+                                     spread_source)
     meta = {k: v for k, v in rig_table.items() if k not in ("id", "title", "derivation")}
     if source_key is None:
         try:
