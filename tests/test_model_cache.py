@@ -167,11 +167,10 @@ def test_corrupt_entry_is_recomputed(tmp_deriv, cdir, garbage):
 def test_write_is_atomic(tmp_deriv, cdir, monkeypatch):
     mod = tmp_deriv()
 
-    def exploding_dump(obj, fh, protocol=None):
-        fh.write(b"\x80\x05partial")
+    def exploding_fsync(fd):  # the bytes are in the temporary file, then the disk fails
         raise OSError("disk full")
 
-    monkeypatch.setattr(cache.pickle, "dump", exploding_dump)
+    monkeypatch.setattr(cache.os, "fsync", exploding_fsync)
     failures = cache.STATS.write_failures
     model = cache.cached_derive(tmp_deriv.name, "direct", mod.derive)  # the derivation still succeeds
     assert model.K[0, 0] == mod.k and cache.STATS.write_failures == failures + 1

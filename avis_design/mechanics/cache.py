@@ -155,20 +155,8 @@ def _save_index() -> None:
         return
     path = cache_dir() / _INDEX_NAME
     text = json.dumps({"format": _FORMAT, "imports": {k: sorted(v) for k, v in _IMPORTS_MEMO.items()}})
-    tmp = None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
+    if _atomic_bytes(path, text.encode()):
         _index_state["dirty"] = False
-    except OSError:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
 
 
 def _imports(path: Path, name: str, is_package: bool, data: bytes | None = None) -> set[str]:
@@ -286,14 +274,15 @@ def _read(path: Path, key: str, module_name: str, method: str) -> MechanicalMode
     return entry["model"]
 
 
-def _write(path: Path, entry: dict) -> bool:
-    """Atomic write: temporary file in the same directory, fsync, rename.  False on failure."""
+def _atomic_bytes(path: Path, data: bytes) -> bool:
+    """Atomic write: temporary file in the same directory, fsync, rename.  False on failure
+    (a cache that cannot be written is only slower, never wrong)."""
     tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
         with os.fdopen(fd, "wb") as fh:
-            pickle.dump(entry, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -305,6 +294,11 @@ def _write(path: Path, entry: dict) -> bool:
             except OSError:
                 pass
         return False
+
+
+def _write(path: Path, entry: dict) -> bool:
+    """Pickle ``entry`` to ``path`` atomically (:func:`_atomic_bytes`)."""
+    return _atomic_bytes(path, pickle.dumps(entry, protocol=pickle.HIGHEST_PROTOCOL))
 
 
 @dataclasses.dataclass

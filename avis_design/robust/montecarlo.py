@@ -58,7 +58,7 @@ import pandas as pd
 
 from .analysis import RobustResult, WorstCaseGainResult, robust_stability, worst_case_gain
 from .blocks import BlockStructure
-from .uncertainty import _affine_parts
+from .uncertainty import _affine_parts, low_rank_factors
 
 __all__ = ["ParametricLoop", "parametric_loop", "MonteCarloMuResult", "monte_carlo_mu", "default_omega", "crossing_frequencies", "mu_bounds", "evaluate_samples",
            "CoverageError"]
@@ -205,13 +205,10 @@ def parametric_loop(model, controller, ranges: dict, *, pair: tuple[str, str] | 
         dK, dD, dM, dB, dK0, dD0 = (np.array(m.subs(subs).evalf(), dtype=float).reshape(m.shape)
                                     for m in _affine_parts(mats, sym, others))
         N = h * np.hstack([dK, dD, dM, -dB, -dK0, -dD0])
-        U, S, Vt = np.linalg.svd(N)
-        r = int(np.sum(S > rank_tol * max(1.0, S[0] if S.size else 0.0)))
-        if r == 0:
-            raise ValueError(f"the model does not depend on '{nm}'")
-        Ls.append(U[:, :r] * np.sqrt(S[:r]))
-        Rs.append(np.sqrt(S[:r])[:, None] * Vt[:r])
-        ranks.append(r)
+        Li, Ri = low_rank_factors(N, rank_tol, nm)
+        Ls.append(Li)
+        Rs.append(Ri)
+        ranks.append(Li.shape[1])
     L, R = np.hstack(Ls), np.vstack(Rs)
     nwd = L.shape[1]
     Rq, Rv, Ra, Ru, Rx, Rv0 = np.split(R, np.cumsum([n, n, n, nu, nf]), axis=1)

@@ -174,6 +174,16 @@ def _affine_parts(expr_mats, sym, others):
     return out
 
 
+def low_rank_factors(N: np.ndarray, rank_tol: float, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """``N = L R`` with r = numerical rank of N (SVD, singular values split evenly): the
+    channels through which one real parameter enters (r = size of its repeated block)."""
+    U, S, Vt = np.linalg.svd(N)
+    r = int(np.sum(S > rank_tol * max(1.0, S[0] if S.size else 0.0)))
+    if r == 0:
+        raise ValueError(f"the model does not depend on '{name}'")
+    return U[:, :r] * np.sqrt(S[:r]), np.sqrt(S[:r])[:, None] * Vt[:r]
+
+
 def parametric_lft(model, ranges: dict, *, outputs: Sequence[str] | None = None,
                    inputs: Sequence[str] | None = None, rank_tol: float = 1e-10, **overrides) -> UncertainLFT:
     """Exact LFT of ``model`` (a :class:`~avis_design.mechanics.model.MechanicalModel`) in
@@ -225,13 +235,10 @@ def parametric_lft(model, ranges: dict, *, outputs: Sequence[str] | None = None,
             if sym in (s_.Cq.free_symbols | s_.Cv.free_symbols) and outputs and s_.name in outputs:
                 raise ValueError(f"sensor '{s_.name}' depends on uncertain parameter '{nm}'")
         N = half[nm] * np.hstack([dK, dD, dM, -dB])  # n x (3n + nu)
-        U, S, Vt = np.linalg.svd(N)
-        r = int(np.sum(S > rank_tol * max(1.0, S[0] if S.size else 0.0)))
-        if r == 0:
-            raise ValueError(f"the model does not depend on '{nm}'")
-        Ls.append(U[:, :r] * np.sqrt(S[:r]))
-        Rs.append(np.sqrt(S[:r])[:, None] * Vt[:r])
-        blk_rows.append([-r, 0])
+        Li, Ri = low_rank_factors(N, rank_tol, nm)
+        Ls.append(Li)
+        Rs.append(Ri)
+        blk_rows.append([-Li.shape[1], 0])
     L = np.hstack(Ls)  # n x nwd
     R = np.vstack(Rs)  # nwd x (3n + nu)
     nwd = L.shape[1]
