@@ -155,3 +155,25 @@ def test_spread_is_read_in_the_files_unit(tmp_path):
 def test_bad_spread_names_file_and_field(tmp_path, tail, needle):
     with pytest.raises(RigError, match=r"my_rig\.toml: .*" + needle):
         rigs.load(write(tmp_path, _with_spread(GOOD, "k_x", tail)))
+
+
+def test_documented_example_parses_as_described():
+    """docs/rig_file.md: its example's [rig] table and parameter entries load as documented."""
+    import re
+    import tomllib
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "rig_file.md").read_text()
+    example = tomllib.loads(re.search(r"```toml\n(.*?)```", doc, re.S).group(1))
+    assert example["rig"]["derivation"] == "derivations.stage_on_avis"
+    # the documented entries, put into the real rig file, load with the documented meaning
+    text = GOOD
+    for name, entry in example["parameters"].items():
+        line = next(line for line in GOOD.splitlines() if line.startswith(f"{name} ="))
+        fields = ", ".join(f'{k} = {v!r}'.replace("'", '"') for k, v in entry.items())
+        text = text.replace(line, f"{name} = {{ {fields} }}")
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        rig = rigs.load(write(Path(tmp), text))
+    assert rig.parameters["k_x"].value == pytest.approx(91e3) and rig.parameters["k_x"].spread == "uniform:82:100 N/mm"
+    assert rig.parameters["m_1"].value == 4.0
