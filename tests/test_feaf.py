@@ -236,3 +236,21 @@ def test_adaptation_filters_equal_the_simulation_signals(setup):
     sim = np.column_stack([run.outputs[f"eps_{c}"] for c in ("x", "z", "M", "a")])
     # (run.outputs holds the raw filtered errors, before the modified-error correction)
     assert np.all(np.abs(eps - sim).max(axis=0) <= 1e-9 * np.abs(sim).max(axis=0))
+
+
+def test_noiseless_ceiling_at_the_higher_harmonics_is_the_zero_order_hold(stage_rig):
+    """Without noise the adaptation converges to what the sampled feedforward can do: at 25 and
+    35 Hz that is set by the zero-order hold (residual ~ (omega T)^2 / 24), so doubling the
+    sample rate raises the attenuation there by more than 2x while 15 Hz stays far higher."""
+    from avis_design.adaptive.feaf import Noise
+
+    att = {}
+    for fs in (2500.0, 5000.0):
+        setup = feaf.build_setup(stage_rig, fs_hz=fs)
+        run = feaf.adapt(setup, duration_s=6.0, mu=0.02, seed=0, noise=Noise().scaled(0.0, 0.0))
+        att[fs] = feaf.evaluate(setup, run.W_converged, run.wa_converged).attenuation
+    assert np.all(att[5000.0][2:] > 2.0 * att[2500.0][2:])
+    assert att[5000.0][1] > 1e5 and att[5000.0][1] > 5 * att[5000.0][2]
+    # the hold residual bound at 25 Hz, 5 kHz: (omega T)^2 / 24 of the passive response, within 4x
+    wT = 2 * np.pi * 25.0 / 5000.0
+    assert 0.25 / (wT**2 / 24) < att[5000.0][2] < 4 / (wT**2 / 24)
