@@ -130,3 +130,39 @@ print("measured harmonics (synchronous average) passive:", spec["passive"]["harm
 print("measured harmonics active:", spec["active"]["harmonics"], "estimate floor:", spec["active"]["harmonic_floor"])
 print("stage error with noise: rms %.3g m, peak %.3g m" % (spec["active"]["stage_error_rms_m"],
                                                            spec["active"]["stage_error_peak_m"]))
+
+# %% [markdown]
+# ## What limits the attenuation: the zero-order hold
+#
+# Without noise the adaptation converges to what a sampled feedforward can do. The force is
+# held constant over each sample while the reaction force m r''(t) is continuous, a residual
+# that no weight removes. So the 25 and 35 Hz ceilings rise with the sample rate (measured:
+# about fs^1.5). The simple hold estimate 24 / (omega T)^2 (dotted) gives their order of
+# magnitude, not their slope. The noisy runs above sit lower still, because the floor
+# disturbance leaves an estimation error in the reference weights.
+
+# %%
+from avis_design.adaptive.feaf import Noise
+
+rates = (2500.0, 5000.0, 10000.0)
+ceiling = []
+for fs in rates:
+    s_fs = feaf.build_setup(rig, fs_hz=fs)
+    r_fs = feaf.adapt(s_fs, duration_s=6.0, mu=0.02, seed=0, noise=Noise().scaled(0.0, 0.0))
+    ceiling.append(feaf.evaluate(s_fs, r_fs.W_converged, r_fs.wa_converged).attenuation)
+ceiling = np.array(ceiling)
+fig, ax = plt.subplots(figsize=(6.5, 4))
+for j, fh in enumerate(ev.harmonics_hz):
+    if fh < 20:  # 5 and 15 Hz are limited by convergence, far above the hold residual
+        continue
+    ax.loglog(rates, ceiling[:, j], "o-", label=f"{fh:g} Hz, noiseless")
+    wT = 2 * np.pi * fh / np.array(rates)
+    ax.loglog(rates, 24 / wT**2, ":", color=ax.lines[-1].get_color())
+ax.set_xlabel("sample rate [Hz]")
+ax.set_ylabel("attenuation of theta'' [-]")
+ax.set_title("noiseless ceiling (dotted: 24 / (omega T)^2)")
+ax.legend(fontsize=8)
+fig.tight_layout()
+fig.savefig(OUT / "feaf_hold_ceiling.png", dpi=110)
+print("noiseless attenuation per rate (rows) and harmonic (columns):\n", np.array2string(ceiling, precision=3))
+assert np.all(ceiling[-1, 2:] > ceiling[0, 2:])  # higher rate, higher ceiling at 25 and 35 Hz

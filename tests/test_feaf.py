@@ -210,7 +210,7 @@ def test_feaf_design_exports_with_setup_and_adaptation_section(stage_rig, tmp_pa
 def test_notebook_executes(run_notebook, monkeypatch):
     monkeypatch.setenv("AVIS_FEAF_DURATION_S", "3")
     out = run_notebook("feaf.py")
-    for name in ("feaf_psd.png", "feaf_weights.png"):
+    for name in ("feaf_psd.png", "feaf_weights.png", "feaf_hold_ceiling.png"):
         assert (out / name).stat().st_size > 10_000
     table = (out / "feaf_attenuation.txt").read_text()
     assert "seed Table 1" in table and "2.4e+06" in table.replace("2400000.0", "2.4e+06")
@@ -240,8 +240,9 @@ def test_adaptation_filters_equal_the_simulation_signals(setup):
 
 def test_noiseless_ceiling_at_the_higher_harmonics_is_the_zero_order_hold(stage_rig):
     """Without noise the adaptation converges to what the sampled feedforward can do: at 25 and
-    35 Hz that is set by the zero-order hold (residual ~ (omega T)^2 / 24), so doubling the
-    sample rate raises the attenuation there by more than 2x while 15 Hz stays far higher."""
+    35 Hz that is set by the zero-order hold (a residual of the order of (omega T)^2 / 24), so
+    doubling the sample rate raises the attenuation there by more than 2x while 15 Hz stays
+    far higher."""
     from avis_design.adaptive.feaf import Noise
 
     att = {}
@@ -251,6 +252,6 @@ def test_noiseless_ceiling_at_the_higher_harmonics_is_the_zero_order_hold(stage_
         att[fs] = feaf.evaluate(setup, run.W_converged, run.wa_converged).attenuation
     assert np.all(att[5000.0][2:] > 2.0 * att[2500.0][2:])
     assert att[5000.0][1] > 1e5 and att[5000.0][1] > 5 * att[5000.0][2]
-    # the hold residual bound at 25 Hz, 5 kHz: (omega T)^2 / 24 of the passive response, within 4x
+    # the order of magnitude of the hold estimate at 25 Hz, 5 kHz: 24 / (omega T)^2, within 4x
     wT = 2 * np.pi * 25.0 / 5000.0
     assert 0.25 / (wT**2 / 24) < att[5000.0][2] < 4 / (wT**2 / 24)

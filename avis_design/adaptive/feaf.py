@@ -104,9 +104,9 @@ r) are simulated separately.
 What limits the attenuation (measured, ``tests/test_feaf.py``): without noise the 5 kHz
 loop reaches ~3e5 / 4e5 / 4e4 / 1.5e4 at 5/15/25/35 Hz, and the 25/35 Hz ceiling rises
 with the sample rate (25 Hz: 1.5e4 / 4.1e4 / 1.1e5 at 2.5 / 5 / 10 kHz) -- the feedforward
-force is zero-order held while the reaction force m r''(t) is continuous, a residual of
-about (omega T)^2 / 24 per harmonic that no weight removes (the basis already uses
-hold-interval averages).  With the seed scenario's floor excitation the reference weights
+force is zero-order held while the reaction force m r''(t) is continuous, a residual that
+no weight removes (the basis already uses hold-interval averages). It grows about as
+fs^-1.5; the simple hold estimate (omega T)^2 / 24 gives its order of magnitude.  With the seed scenario's floor excitation the reference weights
 carry an estimation error that scales with the floor level and shrinks slowly with the
 record: 8 s NLMS gives ~1e4, the seed's two-minute adaptation (RLS, lam = 1, 120 s)
 5e3 / 6.4e4 / 3.5e4 / 2.3e4 against the seed's Table 1 45 / 1.3e5 / 2.4e6 / 1.0e4.
