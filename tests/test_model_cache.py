@@ -22,12 +22,16 @@ from avis_design.mechanics.model import MechanicalModel, assert_symbolically_equ
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# one derivation module for every test here: a rig file can name it too (PARAMETERS, MEASUREMENTS)
 DERIV = '''
 import sympy as sp
 from avis_design.mechanics.model import MechanicalModel
+from avis_design.rigs import ParameterSpec
 from {pkg} import helper
 
+PARAMETERS = {{"k": ParameterSpec("N/m", "positive", "spring"), "m": ParameterSpec("kg", "positive", "mass")}}
 k, m = sp.symbols("k m", positive=True)
+MEASUREMENTS = ("x_ddot",)
 
 
 def derive():
@@ -258,27 +262,6 @@ def test_second_process_reads_the_entry_fast(cdir):
 
 
 # --- rig and numeric-snapshot entries (the fast path of a repeated `avis-design check`) -------
-DERIV_WITH_PARAMETERS = '''
-import sympy as sp
-from avis_design.mechanics.model import MechanicalModel, Sensor
-from avis_design.rigs import ParameterSpec
-from {pkg} import helper
-
-PARAMETERS = {{"k": ParameterSpec("N/m", "positive", "spring"), "m": ParameterSpec("kg", "positive", "mass")}}
-k, m = sp.symbols("k m", positive=True)
-MEASUREMENTS = ("x_ddot",)
-
-
-def derive():
-    K = sp.Matrix([[{factor} * helper.SCALE * k]])
-    return MechanicalModel(name="tmp", method="direct", M=sp.Matrix([[m]]), D=sp.zeros(1, 1), K=K,
-                           B=sp.Matrix([[1]]), K0=sp.zeros(1, 0), D0=sp.zeros(1, 0),
-                           coordinates=("x",), coordinate_units=("m",), inputs=("F",), input_units=("N",),
-                           floor_inputs=(), floor_units=(), parameters=(k, m))
-
-
-METHODS = {{"direct": derive}}
-'''
 
 RIG_FILE = '''[rig]
 id = "tmp-rig"
@@ -297,7 +280,7 @@ def tmp_rig(tmp_deriv):
     rig_path = tmp_deriv.root / "tmp_rig.toml"
 
     def write(factor=1, scale=None, k=3.0):
-        (tmp_deriv.root / "deriv.py").write_text(DERIV_WITH_PARAMETERS.format(pkg=tmp_deriv.name.split(".")[0],
+        (tmp_deriv.root / "deriv.py").write_text(DERIV.format(pkg=tmp_deriv.name.split(".")[0],
                                                                                factor=factor))
         if scale is not None:
             (tmp_deriv.root / "helper.py").write_text(f"SCALE = {scale}\n")
