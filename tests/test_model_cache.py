@@ -280,8 +280,7 @@ def tmp_rig(tmp_deriv):
     rig_path = tmp_deriv.root / "tmp_rig.toml"
 
     def write(factor=1, scale=None, k=3.0):
-        (tmp_deriv.root / "deriv.py").write_text(DERIV.format(pkg=tmp_deriv.name.split(".")[0],
-                                                                               factor=factor))
+        (tmp_deriv.root / "deriv.py").write_text(DERIV.format(pkg=tmp_deriv.name.split(".")[0], factor=factor))
         if scale is not None:
             (tmp_deriv.root / "helper.py").write_text(f"SCALE = {scale}\n")
         shutil.rmtree(tmp_deriv.root / "__pycache__", ignore_errors=True)
