@@ -97,26 +97,33 @@ class _Group:
                 law.reset()
 
 
-class FeAFRuntime:
-    """FeAF adaptive feedforward loaded from a controller file (see the module docstring)."""
+class _AdaptiveRuntime:
+    """What both adaptive runtimes read from the file: signals, rate, the section, the policy."""
 
-    kind = "feaf"
-
-    def __init__(self, file, section: dict | None = None, *, on_divergence: str = "stop"):
+    def __init__(self, file, section: dict | None, on_divergence: str):
         if on_divergence not in ("stop", "raise"):
             raise ValueError(f"on_divergence must be 'stop' or 'raise', got {on_divergence!r}")
         self.file = file
-        sec = file.adaptation if section is None else section
-        self.section = sec
-        md = file.metadata
+        self.section = file.adaptation if section is None else section
         self.on_divergence = on_divergence
+        md = file.metadata
         self.fs_hz, self.dt = float(file.fs_hz), float(file.dt)
         self.input_names = [s["name"] for s in md["inputs"]]
         self.output_names = [s["name"] for s in md["outputs"]]
         self.input_units = [s["unit"] for s in md["inputs"]]
         self.output_units = [s["unit"] for s in md["outputs"]]
-        self.error_names, self.error_units = list(sec["error_names"]), list(sec["error_units"])
+        self.error_names, self.error_units = list(self.section["error_names"]), list(self.section["error_units"])
         self.ninputs, self.noutputs, self.nerrors = len(self.input_names), len(self.output_names), len(self.error_names)
+
+
+class FeAFRuntime(_AdaptiveRuntime):
+    """FeAF adaptive feedforward loaded from a controller file (see the module docstring)."""
+
+    kind = "feaf"
+
+    def __init__(self, file, section: dict | None = None, *, on_divergence: str = "stop"):
+        super().__init__(file, section, on_divergence)
+        sec = self.section
         self.law = sec["law"]
         lp = {k: float(v) for k, v in sec["law_parameters"].items()}
         self.modified = bool(sec["modified_error"])
@@ -251,24 +258,13 @@ class FeAFRuntime:
                 f"{self.nerrors} error inputs, fs={self.fs_hz:g} Hz)")
 
 
-class FxLMSRuntime:
+class FxLMSRuntime(_AdaptiveRuntime):
     """FxLMS restored from the file's ``adaptation`` entry (:meth:`FxLMS.from_state_dict`)."""
 
     kind = "fxlms"
 
     def __init__(self, file, section: dict | None = None, *, on_divergence: str = "stop"):
-        if on_divergence not in ("stop", "raise"):
-            raise ValueError(f"on_divergence must be 'stop' or 'raise', got {on_divergence!r}")
-        self.file = file
-        self.section = file.adaptation if section is None else section
-        self.on_divergence = on_divergence
-        md = file.metadata
-        self.fs_hz, self.dt = float(file.fs_hz), float(file.dt)
-        self.input_names = [s["name"] for s in md["inputs"]]
-        self.output_names = [s["name"] for s in md["outputs"]]
-        self.error_names = list(self.section["error_names"])
-        self.error_units = list(self.section["error_units"])
-        self.ninputs, self.noutputs, self.nerrors = len(self.input_names), len(self.output_names), len(self.error_names)
+        super().__init__(file, section, on_divergence)
         self.reset()
 
     def reset(self) -> None:
