@@ -155,19 +155,22 @@ def test_noisy_psd_and_output_noise_limit(setup, nlms_run):
     assert spec["active"]["stage_error_rms_m"] < 1e-7
 
 
+def _basis_record(setup, n: int, *, seed: int, floor_scale: float):
+    """A record of the feedforward inputs (random floor accelerations, the seed reference) and the
+    basis signals the simulation computes from it: (U, Psi, Psi_a)."""
+    ref = feaf.reference_samples(np.arange(n) * setup.T, setup.T)
+    a0 = np.random.default_rng(seed).standard_normal((n, 3)) * floor_scale
+    Psi, Psi_a = feaf.basis_signals(setup, ref, a0)
+    return np.column_stack([a0, ref["r_avg"], ref["r_dot"], ref["r_ddot"]]), Psi, Psi_a
+
+
 def test_converged_controller_reproduces_the_discrete_feedforward(setup, nlms_run):
     """The exported fixed filter set (Tustin at fs) computes exactly Psi(k) W during adaptation."""
     from avis_design.export import discretize
 
     ctrl = feaf.converged_controller(setup, nlms_run.W_converged, nlms_run.wa_converged)
     disc = discretize(ctrl, setup.fs_hz, method="tustin")
-    n = 2000
-    rng = np.random.default_rng(0)
-    t = np.arange(n) * setup.T
-    ref = feaf.reference_samples(t, setup.T)
-    a0 = rng.standard_normal((n, 3)) * 1e-3
-    Psi, Psi_a = feaf.basis_signals(setup, ref, a0)
-    U = np.column_stack([a0, ref["r_avg"], ref["r_dot"], ref["r_ddot"]])
+    U, Psi, Psi_a = _basis_record(setup, 2000, seed=0, floor_scale=1e-3)
     s = disc.sys
     _, Y, _ = scipy.signal.dlsim((s.A, s.B, s.C, s.D, setup.T), U)
     expected = np.column_stack([Psi @ nlms_run.W_converged.T, Psi_a @ nlms_run.wa_converged])
@@ -219,13 +222,7 @@ def test_notebook_executes(run_notebook, monkeypatch):
 def test_adaptation_filters_equal_the_simulation_signals(setup):
     """The file's basis filter (state space) reproduces basis_signals (lfilter), and the error
     filter reproduces the closed loop's filtered errors from the measured signals."""
-    n = 3000
-    rng = np.random.default_rng(4)
-    t = np.arange(n) * setup.T
-    ref = feaf.reference_samples(t, setup.T)
-    a0 = rng.standard_normal((n, 3)) * 1e-2
-    Psi, Psi_a = feaf.basis_signals(setup, ref, a0)
-    U = np.column_stack([a0, ref["r_avg"], ref["r_dot"], ref["r_ddot"]])
+    U, Psi, Psi_a = _basis_record(setup, 3000, seed=4, floor_scale=1e-2)
     A, B, C, D = feaf.basis_filter_ss(setup)
     _, Y, _ = scipy.signal.dlsim((A, B, C, D, setup.T), U)
     want = np.hstack([Psi, Psi_a])
