@@ -105,11 +105,10 @@ def designs_cmd(rig: str | None) -> None:
     for rig_id, kinds in table.items():
         click.echo(rig_id)
         for kind in kinds:
-            fn = designs.design_function(rig_id, kind)
-            doc = (inspect.getdoc(fn) or "").split("\n")[0]
+            doc = (inspect.getdoc(designs.design_function(rig_id, kind)) or "").split("\n")[0]
             click.echo(f"  {kind:14s} {doc}")
-            params = list(inspect.signature(fn).parameters.values())[1:]
-            opts = [f"{p.name}={p.default!r}" for p in params if p.default is not p.empty and p.name != "model"]
+            opts = [f"{name}={default!r}" for name, default in designs.design_options(rig_id, kind).items()
+                    if name != "model"]  # model: a programmatic hook, not a CLI option
             if opts:
                 click.echo(f"  {'':14s} options: {', '.join(opts)}")
 

@@ -13,8 +13,8 @@ import pkgutil
 
 from avis_design.designs.base import REGISTRY, DesignResult, register
 
-__all__ = ["DesignResult", "register", "design", "available", "REGISTRY", "design_function", "parse_options",
-           "sample_rate_hz", "DEFAULT_SAMPLE_RATE_HZ"]
+__all__ = ["DesignResult", "register", "design", "available", "REGISTRY", "design_function", "design_options",
+           "parse_options", "sample_rate_hz", "DEFAULT_SAMPLE_RATE_HZ"]
 
 DEFAULT_SAMPLE_RATE_HZ = 10_000.0  # for designs that run continuous-time and state no rate of their own
 
@@ -54,6 +54,12 @@ def _keyword_parameters(fn) -> tuple[dict, bool]:
     params = list(inspect.signature(fn).parameters.values())[1:]  # after the rig
     named = {p.name: p for p in params if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
     return named, any(p.kind == p.VAR_KEYWORD for p in params)
+
+
+def design_options(rig_id: str, controller: str) -> dict:
+    """``{option: default}`` of a design (its keyword parameters after the rig that have a default)."""
+    named, _ = _keyword_parameters(design_function(rig_id, controller))
+    return {name: p.default for name, p in named.items() if p.default is not p.empty}
 
 
 def parse_options(rig_id: str, controller: str, items) -> dict:
