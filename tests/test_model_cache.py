@@ -143,7 +143,8 @@ def test_key_depends_on_toolkit_version(tmp_deriv, cdir, monkeypatch):
     assert cache.cache_key(tmp_deriv.name, "direct") != before
 
 
-@pytest.mark.parametrize("garbage", [b"", b"not a pickle at all", "truncated", "other object", "wrong key"])
+@pytest.mark.parametrize("garbage", [b"", b"not a pickle at all", "truncated", "other object", "wrong key",
+                                     "not a model", "other name"])
 def test_corrupt_entry_is_recomputed(tmp_deriv, cdir, garbage):
     mod = tmp_deriv(factor=7)
     cache.cached_derive(tmp_deriv.name, "direct", mod.derive)
@@ -153,10 +154,19 @@ def test_corrupt_entry_is_recomputed(tmp_deriv, cdir, garbage):
         garbage = good[: len(good) // 2]
     elif garbage == "other object":
         garbage = pickle.dumps({"key": "x", "model": 42})
+    elif garbage == "not a model":  # right key and name, a value of another type
+        entry = pickle.loads(good)
+        entry["value"] = 42
+        garbage = pickle.dumps(entry)
+    elif garbage == "other name":  # right key, the name of another entry
+        entry = pickle.loads(good)
+        entry["name"] = "snapshot.other"
+        garbage = pickle.dumps(entry)
     elif garbage == "wrong key":  # a well-formed entry of other sources under this name
         entry = pickle.loads(good)
+        assert set(entry) == {"key", "name", "value"} and entry["name"] == f"{tmp_deriv.name}.direct"
         entry["key"] = "0" * 64
-        entry["model"] = dataclasses.replace(entry["model"], K=sp.Matrix([[123]]))
+        entry["value"] = dataclasses.replace(entry["value"], K=sp.Matrix([[123]]))
         garbage = pickle.dumps(entry)
     path.write_bytes(garbage)
     rejected = cache.STATS.rejected
@@ -209,7 +219,7 @@ def test_clear(tmp_deriv, cdir):
 
 def test_not_a_model_is_refused(tmp_deriv, cdir):
     tmp_deriv()
-    with pytest.raises(TypeError, match="not a MechanicalModel"):
+    with pytest.raises(TypeError, match=rf"{tmp_deriv.name}\.direct: computed str, not a MechanicalModel"):
         cache.cached_derive(tmp_deriv.name, "direct", lambda: "oops")
     assert list(cdir.glob("*.pickle")) == []
 
@@ -362,7 +372,7 @@ def test_corrupt_snapshot_entry_is_recomputed(tmp_rig, cdir):
     path = tmp_rig()
     rigs.load(path).snapshot("direct")
     (entry,) = cdir.glob("snapshot.*.pickle")
-    entry.write_bytes(pickle.dumps({"key": "0" * 64, "kind": "snapshot", "value": 42}))
+    entry.write_bytes(pickle.dumps({"key": "0" * 64, "name": entry.name.rsplit("-", 1)[0], "value": 42}))
     rejected = cache.VALUE_STATS.rejected
     assert snapshot_k(path) == 3000.0 and cache.VALUE_STATS.rejected == rejected + 1
 
@@ -416,3 +426,48 @@ def test_warm_check_path_imports_no_sympy_pint_or_derivation(cdir):
     out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["2", "0", "8", "-"]  # two hits, nothing derived, 4 DOF -> 8 states, no heavy import
+
+
+# --- cached_value on its own: same path, its own counters ------------------------------------
+
+def test_value_entry_name_hit_and_counters(cdir):
+    key = "ab" * 32
+    fn = Counter(lambda: {"gain": 2.5})
+    before_derive = dataclasses.replace(cache.STATS)
+    hits, misses = cache.VALUE_STATS.hits, cache.VALUE_STATS.misses
+    assert cache.cached_value("demo", "one.two", key, fn, dict) == {"gain": 2.5}
+    assert cache.cached_value("demo", "one.two", key, fn, dict) == {"gain": 2.5} and fn.calls == 1
+    assert (cache.VALUE_STATS.hits, cache.VALUE_STATS.misses) == (hits + 1, misses + 1)
+    assert cache.STATS == before_derive  # derivation counters untouched by values
+    (entry,) = cdir.glob("*.pickle")
+    assert entry.name.startswith("demo.one.two-") and len(entry.name) == len("demo.one.two-") + 32 + len(".pickle")
+    # another key, kind or label is another entry
+    cache.cached_value("demo", "one.two", "cd" * 32, fn, dict)
+    cache.cached_value("other", "one.two", key, fn, dict)
+    assert fn.calls == 3 and len(list(cdir.glob("*.pickle"))) == 3
+
+
+def test_value_of_wrong_type_is_refused_and_not_written(cdir):
+    with pytest.raises(TypeError, match=r"snapshot\.x\.kane: computed int, not a dict"):
+        cache.cached_value("snapshot", "x.kane", "0" * 64, lambda: 3, dict)
+    assert list(cdir.glob("*.pickle")) == []
+
+
+def test_value_write_failure_is_counted_and_leaves_nothing(cdir, monkeypatch):
+    def exploding_replace(src, dst):
+        raise OSError("read-only")
+
+    monkeypatch.setattr(cache.os, "replace", exploding_replace)
+    failures = cache.VALUE_STATS.write_failures
+    assert cache.cached_value("demo", "w", "1" * 64, lambda: [1, 2], list) == [1, 2]
+    assert cache.VALUE_STATS.write_failures == failures + 1
+    assert list(cdir.iterdir()) == []  # no entry, no temporary file
+
+
+def test_value_bypass_when_disabled(cdir, monkeypatch):
+    monkeypatch.setenv(cache.ENV_DISABLE, "yes")
+    fn = Counter(lambda: (1.0,))
+    misses = cache.VALUE_STATS.misses
+    for _ in range(2):
+        assert cache.cached_value("demo", "off", "2" * 64, fn, tuple) == (1.0,)
+    assert fn.calls == 2 and cache.VALUE_STATS.misses == misses and not cdir.exists()

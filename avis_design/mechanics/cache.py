@@ -17,10 +17,16 @@ directories (never by importing parent packages) and versions read from the inst
 distributions' metadata when the package is not imported yet, so a cache hit costs file
 reads and hashes only.  :func:`cached_value` stores other pure results of those sources
 under keys the caller extends (the parsed rig files and the numeric snapshots that make
-a repeated ``avis-design check`` fast, :mod:`avis_design.rigs`).  Entries
-are pickles of ``{"key", "module", "method", "model"}`` written atomically (temporary
-file in the cache directory, ``os.replace``); an entry that cannot be read, or that reads
-as something else than the model of that key, is recomputed and rewritten.
+a repeated ``avis-design check`` fast, :mod:`avis_design.rigs`).  Both go through one
+read / validate / compute / write path (:func:`_through_cache`): an entry
+``<name>-<key[:32]>.pickle`` (``derivations.tcn25.kane-...``, ``snapshot.tcn25.kane-...``) is a
+pickle of ``{"key", "name", "value"}`` written atomically (temporary file in the cache
+directory, fsync, ``os.replace``); an entry that cannot be read, or that reads as something
+else than a value of the expected type under that key and name, is recomputed and rewritten.
+Counters: :data:`STATS` (derivations), :data:`VALUE_STATS` (other values).
+
+All of it is our own code on the standard library (``ast``, ``hashlib``, ``pickle``,
+``tempfile``, ``importlib.util``); no numerical library is involved.
 
 The directory is ``$AVIS_DESIGN_CACHE`` if set, else ``~/.cache/avis_design``; set
 ``AVIS_DESIGN_NO_CACHE=1`` to bypass the cache (derive every time, write nothing).
@@ -51,7 +57,7 @@ from avis_design.mechanics.model import MechanicalModel
 
 ENV_DIR = "AVIS_DESIGN_CACHE"
 ENV_DISABLE = "AVIS_DESIGN_NO_CACHE"
-_FORMAT = 2  # bump when the entry layout changes
+_FORMAT = 3  # bump when the entry layout changes (3: one {"key", "name", "value"} layout)
 _VERSIONED = ("sympy", "symengine", "pint")  # their results end up in entries
 
 
@@ -248,32 +254,20 @@ def cache_key(module_name: str, method: str) -> str:
     return hashlib.sha256(f"{module_name}\0{method}\0{fingerprint(module_name)}".encode()).hexdigest()
 
 
-def _entry_path(folder: Path, module_name: str, method: str, key: str) -> Path:
-    safe = f"{module_name}.{method}".replace(os.sep, "_")
-    return folder / f"{safe}-{key[:32]}.pickle"
+def _folder(directory: Path | str | None) -> Path:
+    return Path(directory) if directory is not None else cache_dir()
+
+
+def _entry_path(folder: Path, name: str, key: str) -> Path:
+    return folder / f"{name.replace(os.sep, '_')}-{key[:32]}.pickle"
 
 
 def entry_path(module_name: str, method: str, directory: Path | str | None = None) -> Path:
     """Where the entry of (module, method) for the current sources lives."""
-    folder = Path(directory) if directory is not None else cache_dir()
-    return _entry_path(folder, module_name, method, cache_key(module_name, method))
+    return _entry_path(_folder(directory), f"{module_name}.{method}", cache_key(module_name, method))
 
 
 # --- read / write -------------------------------------------------------------------------------
-def _read(path: Path, key: str, module_name: str, method: str) -> MechanicalModel | None:
-    try:
-        with open(path, "rb") as fh:
-            entry = pickle.load(fh)
-    except FileNotFoundError:
-        return None
-    except Exception:  # truncated, garbage, unpicklable: recompute  # noqa: BLE001
-        return None
-    if (not isinstance(entry, dict) or entry.get("key") != key or entry.get("module") != module_name
-            or entry.get("method") != method or not isinstance(entry.get("model"), MechanicalModel)):
-        return None
-    return entry["model"]
-
-
 def _atomic_bytes(path: Path, data: bytes) -> bool:
     """Atomic write: temporary file in the same directory, fsync, rename.  False on failure
     (a cache that cannot be written is only slower, never wrong)."""
@@ -315,34 +309,56 @@ STATS = Stats()  # derivations (cached_derive)
 VALUE_STATS = Stats()  # other values (cached_value: parsed rigs, numeric snapshots)
 
 
+def _through_cache(name: str, key_fn: Callable[[], str], compute: Callable[[], Any], expected: type,
+                   stats: Stats, directory: Path | str | None, store: Callable[[Any], Any] | None = None) -> Any:
+    """The one read / validate / compute / write path behind :func:`cached_derive` and
+    :func:`cached_value`.
+
+    ``name`` is the entry's readable name (``"derivations.tcn25.kane"``, ``"snapshot.tcn25.kane"``),
+    ``key_fn()`` its full key (called only when the cache is enabled: it hashes sources).  The
+    entry ``<dir>/<name>-<key[:32]>.pickle`` holds ``{"key", "name", "value"}``; one that cannot
+    be unpickled, or whose key, name or value type (``expected``) does not match, is counted in
+    ``stats.rejected``, recomputed and rewritten.  ``store(value)`` is what gets pickled
+    (default: the value itself).
+    """
+    if not enabled():
+        return compute()
+    key = key_fn()
+    path = _entry_path(_folder(directory), name, key)
+    existed = True
+    try:
+        with open(path, "rb") as fh:
+            entry = pickle.load(fh)
+    except FileNotFoundError:
+        entry, existed = None, False
+    except Exception:  # truncated, garbage, unpicklable: recompute  # noqa: BLE001
+        entry = None
+    if (isinstance(entry, dict) and entry.get("key") == key and entry.get("name") == name
+            and isinstance(entry.get("value"), expected)):
+        stats.hits += 1
+        return entry["value"]
+    stats.misses += 1
+    if existed:
+        stats.rejected += 1
+    value = compute()
+    if not isinstance(value, expected):
+        raise TypeError(f"{name}: computed {type(value).__name__}, not a {expected.__name__}")
+    if not _write(path, {"key": key, "name": name, "value": value if store is None else store(value)}):
+        stats.write_failures += 1
+    return value
+
+
 def cached_derive(module_name: str, method: str, derive_fn: Callable[[], MechanicalModel],
                   directory: Path | str | None = None) -> MechanicalModel:
     """``derive_fn()`` through the on-disk cache (see the module docstring).
 
     ``module_name``/``method`` name the derivation (``"derivations.tcn25"``, ``"kane"``);
     ``derive_fn`` computes it on a miss.  ``directory`` overrides :func:`cache_dir`.
+    Counters: :data:`STATS`.
     """
-    if not enabled():
-        return derive_fn()
-    folder = Path(directory) if directory is not None else cache_dir()
-    key = cache_key(module_name, method)
-    path = _entry_path(folder, module_name, method, key)
-    existed = path.exists()
-    model = _read(path, key, module_name, method)
-    if model is not None:
-        STATS.hits += 1
-        return model
-    STATS.misses += 1
-    if existed:
-        STATS.rejected += 1
-    model = derive_fn()
-    if not isinstance(model, MechanicalModel):
-        raise TypeError(f"{module_name}.{method} returned {type(model).__name__}, not a MechanicalModel")
-    # the per-model compiled numeric function is not part of the entry (rebuilt on demand)
-    stored = dataclasses.replace(model)  # a copy without the (unpicklable) compiled function
-    if not _write(path, {"key": key, "module": module_name, "method": method, "model": stored}):
-        STATS.write_failures += 1
-    return model
+    # dataclasses.replace: a copy without the per-model compiled function (unpicklable, rebuilt on demand)
+    return _through_cache(f"{module_name}.{method}", lambda: cache_key(module_name, method), derive_fn,
+                          MechanicalModel, STATS, directory, store=dataclasses.replace)
 
 
 def cached_value(kind: str, label: str, key: str, compute: Callable[[], Any], expected: type,
@@ -351,38 +367,18 @@ def cached_value(kind: str, label: str, key: str, compute: Callable[[], Any], ex
     which must cover every input of ``compute``, e.g. a :func:`fingerprint` and file contents).
 
     ``kind``/``label`` name the entry (``"snapshot"``, ``"tcn25.kane"``); an entry whose
-    key, kind or type (``expected``) does not match is recomputed and rewritten.  Same
-    environment switches, atomic writes and counters (:data:`VALUE_STATS`) as :func:`cached_derive`.
+    key, name or type (``expected``) does not match is recomputed and rewritten.  Same path
+    as :func:`cached_derive` (:func:`_through_cache`), with its counters in :data:`VALUE_STATS`.
     """
-    if not enabled():
-        return compute()
-    folder = Path(directory) if directory is not None else cache_dir()
-    full = hashlib.sha256(f"{kind}\0{label}\0{key}\0{versions()}".encode()).hexdigest()
-    path = folder / f"{kind}.{label}-{full[:32]}.pickle".replace(os.sep, "_")
-    existed = path.exists()
-    try:
-        with open(path, "rb") as fh:
-            entry = pickle.load(fh)
-    except Exception:  # missing, truncated, garbage: recompute  # noqa: BLE001
-        entry = None
-    if isinstance(entry, dict) and entry.get("key") == full and entry.get("kind") == kind \
-            and isinstance(entry.get("value"), expected):
-        VALUE_STATS.hits += 1
-        return entry["value"]
-    VALUE_STATS.misses += 1
-    if existed:
-        VALUE_STATS.rejected += 1
-    value = compute()
-    if not isinstance(value, expected):
-        raise TypeError(f"{kind} {label}: computed {type(value).__name__}, not a {expected.__name__}")
-    if not _write(path, {"key": full, "kind": kind, "value": value}):
-        VALUE_STATS.write_failures += 1
-    return value
+    def full_key() -> str:  # the versions too: a value may hold objects of those packages
+        return hashlib.sha256(f"{kind}\0{label}\0{key}\0{versions()}".encode()).hexdigest()
+
+    return _through_cache(f"{kind}.{label}", full_key, compute, expected, VALUE_STATS, directory)
 
 
 def clear(directory: Path | str | None = None) -> int:
     """Remove every cache entry (``*.pickle``) in the cache directory; returns how many."""
-    folder = Path(directory) if directory is not None else cache_dir()
+    folder = _folder(directory)
     n = 0
     try:
         (folder / _INDEX_NAME).unlink()
