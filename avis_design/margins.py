@@ -14,7 +14,11 @@ Who does what
 * Our own code: the crossover search (dense log grid + ``scipy.optimize.brentq``
   refinement of every sign change of ``|L| - 1`` and ``Im L``, so several crossings are
   all found), disk margins, loop-at-a-time breaking (``L_i = 1/S_ii - 1`` in state space)
-  and the singular-value margins.
+  and the singular-value margins.  The loop of named controllers on a labelled plant
+  (:func:`wired_loop_transfer`, :func:`rig_loop_transfer`, the wiring convention of
+  :mod:`avis_design.closed_loop`) is the one loop every caller breaks: the margin functions,
+  the design figures and the report's Bode plots per loop (``report.loop_gains`` evaluates
+  :func:`loop_at_a_time` of it).
 * :func:`avis_design.synthesis.hinf_norm` (our Hamiltonian iteration): the exact
   H-infinity norms in the disk margins.
 * scipy: ``optimize.minimize`` (Nelder-Mead) for the D-scales of the multiloop margin.
@@ -65,7 +69,7 @@ __all__ = ["ClassicalMargins", "DiskMargin", "classical_margins", "classical_mar
            "disk_margin", "disk_margins_loop_at_a_time",
            "disk_margin_unstructured", "sigma_margins", "SigmaMargins", "loop_transfer", "loop_at_a_time",
            "sensitivity", "disk_gain_phase", "disk_margin_multiloop", "MultiloopDiskMargin",
-           "LoopMargins", "rig_loop_margins", "rig_loop_transfer"]
+           "LoopMargins", "rig_loop_margins", "rig_loop_transfer", "wired_loop_transfer"]
 
 
 def _grid(sys, n: int = 4000) -> np.ndarray:
@@ -407,20 +411,76 @@ class LoopMargins:
         return rows
 
 
+def wired_loop_transfer(plant, controllers) -> control.StateSpace:
+    """Loop of ``controllers`` on a labelled ``plant``, broken at the actuators they drive.
+
+    The wiring is :func:`avis_design.closed_loop.close_loop`'s: a controller input named like
+    a plant output reads it, an input ``e_<y>`` reads the tracking error ``r_y - y`` (``-y``
+    at zero reference), and a plant input driven by several controllers takes the sum of
+    their outputs.  ``u = K y`` is positive feedback in this wiring, so the returned loop
+    (negative-feedback convention) is ``L = -K_w P_u``: ``P_u`` the plant restricted to the
+    driven inputs, ``K_w`` the controllers stacked and wired (input selection and signs,
+    output sums).  ``L`` is square, its inputs and outputs are labelled with the driven
+    actuators in the order of first appearance in ``controllers``; ``(I + L)^-1`` is the
+    closed-loop map from the feedforward inputs ``ff_<u>`` to the actuator signals ``u``.
+    Continuous or discrete: the plant's timebase (a static controller fits either).
+
+    Raises ValueError naming the controller and the signal for an output that is not a plant
+    input, an input that is neither a plant output nor ``e_<output>``, or a timebase
+    mismatch; also for an empty ``controllers``.
+    """
+    from scipy.linalg import block_diag
+
+    controllers = list(controllers)
+    if not controllers:
+        raise ValueError("wired_loop_transfer needs at least one controller (no loop to break)")
+    plant_in, plant_out = list(plant.input_labels), list(plant.output_labels)
+    acts = list(dict.fromkeys(u for c in controllers for u in c.output_names))
+    dt = plant.dt
+    sel, msum, blocks = [], [], []
+    for c in controllers:
+        for u in c.output_names:
+            if u not in plant_in:
+                raise ValueError(f"controller '{c.kind}' output '{u}' is not a plant input {plant_in}")
+        E = np.zeros((len(c.input_names), len(plant_out)))
+        for r, name in enumerate(c.input_names):
+            if name in plant_out:
+                E[r, plant_out.index(name)] = 1.0
+            elif name.startswith("e_") and name[2:] in plant_out:
+                E[r, plant_out.index(name[2:])] = -1.0  # e_y = r_y - y with r_y = 0
+            else:
+                raise ValueError(f"controller '{c.kind}' input '{name}' is neither a plant output nor e_<output> "
+                                 f"of {plant_out}")
+        if (c.sys.dt or 0) != (dt or 0) and c.sys.nstates != 0:
+            raise ValueError(f"controller '{c.kind}' has sample time {c.sys.dt}, the plant {dt}: "
+                             "discretise one of them")
+        M = np.zeros((len(acts), len(c.output_names)))
+        M[[acts.index(u) for u in c.output_names], range(len(c.output_names))] = 1.0
+        sel.append(E)
+        msum.append(M)
+        blocks.append(tuple(np.asarray(m, dtype=float) for m in (c.sys.A, c.sys.B, c.sys.C, c.sys.D)))
+    E, M = np.vstack(sel), np.hstack(msum)
+    cols = [plant_in.index(u) for u in acts]
+    # selection and signs on the plant side, output sums on the controller side: for one
+    # controller K_w = K, so L is the very -K P the margins were computed from before
+    P = control.ss(plant.A, np.asarray(plant.B)[:, cols], E @ np.asarray(plant.C), E @ np.asarray(plant.D)[:, cols], dt)
+    K = control.ss(block_diag(*[b[0] for b in blocks]), block_diag(*[b[1] for b in blocks]),
+                   M @ block_diag(*[b[2] for b in blocks]), M @ block_diag(*[b[3] for b in blocks]), dt)
+    L = loop_transfer(P, K, at="input")
+    return control.ss(L.A, L.B, L.C, L.D, dt, inputs=acts, outputs=acts)
+
+
 def rig_loop_transfer(model, controller) -> control.StateSpace | None:
     """Loop of ``controller`` on ``model`` (no floor input) broken at the actuators,
-    negative-feedback convention (``L = -K P``); None for a pure feedforward controller (no
-    input is measured on the plant).  A controller input ``e_<y>`` (tracking error) sees
-    ``-y`` at zero reference."""
+    negative-feedback convention (``L = -K P``, :func:`wired_loop_transfer`); None for a pure
+    feedforward controller (no input is measured on the plant).  A controller input ``e_<y>``
+    (tracking error) sees ``-y`` at zero reference."""
     known = set(model.output_names())
     names = [n[2:] if n.startswith("e_") else n for n in controller.input_names]
     if not all(n in known for n in names):
         return None
-    plant = model.to_statespace(outputs=names, floor=None, inputs=controller.output_names)
-    signs = np.diag([-1.0 if n.startswith("e_") else 1.0 for n in controller.input_names])
-    P = control.ss(plant.A, plant.B, signs @ np.asarray(plant.C), signs @ np.asarray(plant.D))
-    # u = K y is positive feedback in our wiring: L (negative-feedback convention) = -K P
-    return loop_transfer(P, controller, at="input")
+    plant = model.to_statespace(outputs=list(dict.fromkeys(names)), floor=None, inputs=controller.output_names)
+    return wired_loop_transfer(plant, [controller])
 
 
 def rig_loop_margins(model, controller) -> LoopMargins | None:

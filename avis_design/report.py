@@ -14,13 +14,16 @@ every figure embedded as a base64 PNG (the PNGs are also written next to it, in
    rigs without floor inputs: compliance from every actuator to every measurement);
 5. Bode plot per loop: the loop gain broken at each actuator with the other loops closed,
    ``L_i = 1/S_i - 1`` with ``S_i`` the closed-loop map ``ff_u_i -> u_i`` (negative-
-   feedback convention), with crossover and phase margin read from the grid;
+   feedback convention; :func:`loop_gains`, computed by :mod:`avis_design.margins` like the
+   margins and the design figures), with crossover and phase margin read from the grid;
 6. time responses: step of each actuator force to the coordinates, open and closed loop;
 7. exported files with their sha256 (and the controller file's payload checksum).
 
-Rendered headless (matplotlib Agg).  The page carries no external resources; a small
-inline script records JavaScript errors and how many images decoded in ``data-js-errors``
-/ ``data-images-loaded`` attributes of ``<body>`` (the Chromium test reads them).
+Library use: matplotlib (Agg, headless) draws, python-control evaluates frequency and step
+responses; the figures come from our modules (analysis, frequency, margins, closed_loop).
+The page carries no external resources; a small inline script records JavaScript errors
+and how many images decoded in ``data-js-errors`` / ``data-images-loaded`` attributes of
+``<body>`` (the Chromium test reads them).
 """
 
 from __future__ import annotations
@@ -139,21 +142,25 @@ def _sha256(path: Path) -> str:
 
 
 def loop_gains(plant, controllers, f_hz: np.ndarray) -> dict[str, np.ndarray]:
-    """Complex loop gain per actuator u driven by ``controllers``: ``L = 1/S - 1`` with S the
-    closed-loop map ``ff_u -> u`` (other loops closed; negative-feedback convention)."""
+    """Complex loop gain ``L_i(j 2 pi f)`` per actuator driven by ``controllers``, broken at
+    that actuator with the other loops closed, negative-feedback convention:
+    ``1/(1 + L_i) = S_i``, the closed-loop map ``ff_u_i -> u_i`` of
+    :func:`avis_design.closed_loop.close_loop`.
+
+    ``plant``: labelled StateSpace (signals by name, as ``close_loop`` wires them); ``f_hz``:
+    grid in Hz.  Keys in the order the controllers first drive the actuators.  One route with
+    the margins and the design figures: the frequency responses of
+    :func:`avis_design.margins.loop_at_a_time` of
+    :func:`avis_design.margins.wired_loop_transfer` (python-control evaluates them).
+    """
     import control
 
-    from avis_design.closed_loop import close_loop
+    from avis_design.margins import loop_at_a_time, wired_loop_transfer
 
-    driven = list(dict.fromkeys(u for c in controllers for u in c.output_names))
-    cl = close_loop(plant, list(controllers), outputs=driven)
-    resp = control.frequency_response(cl, 2 * np.pi * np.asarray(f_hz, dtype=float)).complex
-    ins = list(cl.input_labels)
-    out = {}
-    for k, u in enumerate(driven):
-        S = np.asarray(resp[k, ins.index(f"ff_{u}")])
-        out[u] = 1.0 / S - 1.0
-    return out
+    L = wired_loop_transfer(plant, controllers)
+    w = 2 * np.pi * np.asarray(f_hz, dtype=float)
+    return {u: np.atleast_1d(np.squeeze(control.frequency_response(Li, w).complex))
+            for u, Li in zip(L.input_labels, loop_at_a_time(L))}
 
 
 def _crossover(f: np.ndarray, L: np.ndarray) -> tuple[float, float]:

@@ -198,3 +198,78 @@ def test_multiloop_disk_margin_is_between_unstructured_and_loop_at_a_time_and_gu
 def test_multiloop_rejects_unstable_loop():
     with pytest.raises(ValueError, match="not stable"):
         mg.disk_margin_multiloop(control.append(control.ss(control.tf(-2, [1, 1])), control.ss(control.tf(1, [1, 1]))))
+
+
+def _stage():
+    from avis_design import designs, rigs
+
+    rig = rigs.load("stage-on-avis")
+    model = rig.derive()
+    return rig, model, model.to_statespace(outputs=model.output_names(), floor=None), designs.design
+
+
+def _S_close_loop(plant, ctrls, w):
+    """S = closed-loop map ff_u -> u from close_loop (the wiring the loop transfer must match)."""
+    from avis_design.closed_loop import close_loop
+
+    driven = list(dict.fromkeys(u for c in ctrls for u in c.output_names))
+    cl = close_loop(plant, ctrls, outputs=driven)
+    r = np.asarray(control.frequency_response(cl, w).complex)
+    ins = list(cl.input_labels)
+    return r[:, [ins.index(f"ff_{u}") for u in driven], :], driven
+
+
+def test_wired_loop_transfer_sums_controllers_on_one_actuator_like_close_loop():
+    """PID on e_delta_x plus a static gain on delta_x, both on F_a: one loop L = -(K_pid (-P) + g P),
+    labelled F_a, with (1 + L)^-1 = close_loop's ff_F_a -> F_a; and two MIMO controllers on the
+    same three actuators (hinf + skyhook) agree with close_loop as a 3x3 sensitivity."""
+    from avis_design.controller import Controller, Signal
+
+    rig, model, plant, design = _stage()
+    pid = design(rig, "pid").controller
+    g = 2.0e4  # N/m, a spring-like extra gain (sign inside the controller, u = K y)
+    stiff = Controller(control.ss([], [], [], [[-g]]), "p", rig.id, (Signal("delta_x", "m"),), (Signal("F_a", "N"),))
+    L = mg.wired_loop_transfer(plant, [pid, stiff])
+    assert list(L.input_labels) == ["F_a"] and list(L.output_labels) == ["F_a"]
+    w = 2 * np.pi * np.logspace(0, 3, 200)
+    P = np.squeeze(control.frequency_response(plant[plant.output_labels.index("delta_x"),
+                                                    plant.input_labels.index("F_a")], w).complex)
+    K = np.squeeze(control.frequency_response(pid.sys, w).complex)
+    Lw = np.squeeze(control.frequency_response(L, w).complex)
+    np.testing.assert_allclose(Lw, P * K + g * P, rtol=1e-9)  # -(K (-P)) - (-g) P
+    S, driven = _S_close_loop(plant, [pid, stiff], w)
+    # close_loop's S carries ~1e-9 relative rounding where |S| ~ 1e-5 (high loop gain); L itself
+    # matched P K + g P to 1e-9 above
+    np.testing.assert_allclose(1 / (1 + Lw), S[0, 0], rtol=1e-7)
+
+    hinf, sky = design(rig, "hinf").controller, design(rig, "skyhook").controller
+    L2 = mg.wired_loop_transfer(plant, [hinf, sky])
+    assert list(L2.input_labels) == hinf.output_names == sky.output_names
+    Lw2 = np.moveaxis(np.asarray(control.frequency_response(L2, w).complex), 2, 0)
+    S2, _ = _S_close_loop(plant, [hinf, sky], w)
+    S2 = np.moveaxis(S2, 2, 0)
+    err = np.linalg.norm(np.linalg.inv(np.eye(3)[None] + Lw2) - S2, 2, axis=(1, 2)) / np.linalg.norm(S2, 2, axis=(1, 2))
+    assert err.max() < 1e-8  # matrix-wise: the off-diagonal entries are mixed-unit and tiny
+    # rig_loop_transfer is the same loop for one controller, on the rig model directly
+    Lr = mg.rig_loop_transfer(model, hinf)
+    np.testing.assert_allclose(np.asarray(control.frequency_response(Lr, w).complex),
+                               np.asarray(control.frequency_response(mg.wired_loop_transfer(plant, [hinf]), w).complex),
+                               rtol=1e-12)
+
+
+def test_wired_loop_transfer_refuses_bad_wiring():
+    from avis_design.controller import Controller, Signal
+
+    rig, model, plant, design = _stage()
+    K = design(rig, "pid").controller
+    bad_out = Controller(K.sys, "pid", rig.id, K.inputs, (Signal("F_q", "N"),))
+    with pytest.raises(ValueError, match="controller 'pid' output 'F_q' is not a plant input"):
+        mg.wired_loop_transfer(plant, [bad_out])
+    bad_in = Controller(K.sys, "pid", rig.id, (Signal("e_nothing", "m"),), K.outputs)
+    with pytest.raises(ValueError, match="input 'e_nothing' is neither a plant output nor e_<output>"):
+        mg.wired_loop_transfer(plant, [bad_in])
+    Kd = Controller(control.c2d(K.sys, 1e-4), "pid", rig.id, K.inputs, K.outputs)
+    with pytest.raises(ValueError, match="sample time 0.0001, the plant 0"):
+        mg.wired_loop_transfer(plant, [Kd])
+    with pytest.raises(ValueError, match="at least one controller"):
+        mg.wired_loop_transfer(plant, [])

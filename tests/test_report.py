@@ -155,17 +155,21 @@ def test_report_renders_in_headless_chromium(stage_report, tmp_path):
     assert shutil.which(str(CHROMIUM))
 
 
-def test_mu_design_report_shows_the_mu_bounds(tmp_path):
+def test_mu_design_report_shows_the_mu_bounds(tmp_path, monkeypatch):
     """tcn25 mu: the report's mu section carries the design's certified peak and its plot."""
     from avis_design import designs
 
+    made = []  # the design the report made (a second D-K iteration would cost ~8 s)
+    design = designs.design
+    monkeypatch.setattr(designs, "design", lambda *a, **k: made.append(design(*a, **k)) or made[-1])
     html_path = report.report_command("tcn25", "mu", tmp_path, echo=lambda s: None)
     page = _Page()
     page.feed(html_path.read_text(encoding="utf-8"))
     assert "mu" in page.sections and page.sections.index("mu") == page.sections.index("bode") + 1
     rows = dict((r[0], r[1]) for r in page.tables["mu"])
     peak = float(rows["peak upper bound"])
-    mu_design = designs.design(rigs.load("tcn25"), "mu")
+    assert len(made) == 1 and made[0].rig == "tcn25" and made[0].controller.kind == "mu"
+    mu_design = made[0]
     assert peak == pytest.approx(mu_design.figures["mu_robust_performance"], rel=1e-4)
     assert 0 < float(rows["peak lower bound"]) <= peak * (1 + 1e-6)
     assert (tmp_path / "figures" / "mu_bounds.png").stat().st_size > 5_000
@@ -177,3 +181,142 @@ def test_mu_section_refuses_ragged_curves(tmp_path):
         report.mu_section({"f_hz": [1.0, 2.0, 3.0], "upper": [0.5, 0.6]}, figs)
     html = report.mu_section({"f_hz": [1.0, 10.0, 100.0], "upper": [0.5, 1.2, 0.3], "lower": [0.4, 1.1, 0.2]}, figs)
     assert "is not shown" in html and "1.2" in html
+
+
+# --- loop-at-a-time loop gains: one computation for the report and the margins ----------------
+
+LOOP_DESIGNS = [("stage-on-avis", "pid"), ("stage-on-avis", "hinf"), ("tcn25", "hinf")]
+
+
+@pytest.fixture(scope="module")
+def loop_cases():
+    """(rig, model, controller, report plant, report grid) per design of LOOP_DESIGNS."""
+    from avis_design import designs
+
+    cases = {}
+    for rig_id, kind in LOOP_DESIGNS:
+        rig = rigs.load(rig_id)
+        model = rig.derive("kane")
+        modes = model.modes().frequencies_hz
+        # the report's own grid (build_report): 800 log points, lowest mode / 20 .. highest x 20
+        f = np.logspace(np.log10(modes[modes > 0].min() / 20), np.log10(modes.max() * 20), 800)
+        plant = model.to_statespace(outputs=model.output_names(), floor=None)
+        cases[(rig_id, kind)] = (rig, model, designs.design(rig, kind).controller, plant, f)
+    return cases
+
+
+def _wiring(plant, ctrl):
+    """E (controller inputs x plant outputs: 1 for a measured output, -1 for an error input
+    e_y = 0 - y) and the plant input columns the controller drives, written out here."""
+    out_names = list(plant.output_labels)
+    E = np.zeros((len(ctrl.input_names), len(out_names)))
+    for r, name in enumerate(ctrl.input_names):
+        E[r, out_names.index(name[2:] if name.startswith("e_") else name)] = -1.0 if name.startswith("e_") else 1.0
+    return E, [list(plant.input_labels).index(u) for u in ctrl.output_names]
+
+
+def _explicit_loops(plant, ctrl, f_hz):
+    """Independent of report and margins: each loop broken explicitly.  G = K E P (actuators
+    -> controller outputs, positive wiring u = K y; E picks the measured outputs, -1 for an
+    error input e_y = 0 - y); python-control ``feedback`` closes every other channel
+    (positive), and L_i = -H_ii (negative-feedback convention)."""
+    import control
+
+    E, cols = _wiring(plant, ctrl)
+    P = control.ss(plant.A, np.asarray(plant.B)[:, cols], plant.C, np.asarray(plant.D)[:, cols])
+    G = ctrl.sys * (control.ss([], [], [], E) * P)
+    n = G.ninputs
+    res = {}
+    for i, u in enumerate(ctrl.output_names):
+        others = np.eye(n)
+        others[i, i] = 0.0
+        H = control.feedback(G, control.ss([], [], [], others), sign=+1)
+        res[u] = -np.squeeze(control.frequency_response(H[i, i], 2 * np.pi * f_hz).complex)
+    return res
+
+
+def _schur_loops(plant, ctrl, f_hz):
+    """Independent of every state-space route: per frequency, from the plant's and the
+    controller's own frequency responses, G(jw) = K E P, and loop i broken with the others
+    closed (positive wiring) is the Schur complement G_ii + G_io (I - G_oo)^-1 G_oi;
+    L_i = -that (negative-feedback convention)."""
+    import control
+
+    w = 2 * np.pi * f_hz
+    E, cols = _wiring(plant, ctrl)
+    Pw = np.asarray(control.frequency_response(plant, w).complex)[:, cols, :]
+    Kw = np.asarray(control.frequency_response(ctrl.sys, w).complex).reshape(ctrl.sys.noutputs, ctrl.sys.ninputs, -1)
+    G = np.einsum("ijw,jk,klw->wil", Kw, E, Pw)
+    n = G.shape[1]
+    res = {}
+    for i, u in enumerate(ctrl.output_names):
+        o = [j for j in range(n) if j != i]
+        x = np.linalg.solve(np.eye(n - 1)[None] - G[:, o][:, :, o], G[:, o, i][..., None])[..., 0]
+        res[u] = -(G[:, i, i] + np.einsum("wj,wj->w", G[:, i, o], x))
+    return res
+
+
+def _close_loop_route(plant, ctrl, f_hz):
+    """The report's former route, kept as a third reference: L = 1/S - 1 with S the closed
+    loop ff_u -> u of :func:`avis_design.closed_loop.close_loop`, evaluated on the grid
+    (it loses ~1e-10 where |S| is small: 1/S amplifies S's rounding)."""
+    import control
+
+    from avis_design.closed_loop import close_loop
+
+    cl = close_loop(plant, [ctrl], outputs=ctrl.output_names)
+    resp = control.frequency_response(cl, 2 * np.pi * f_hz).complex
+    ins = list(cl.input_labels)
+    return {u: 1.0 / resp[k, ins.index(f"ff_{u}")] - 1.0 for k, u in enumerate(ctrl.output_names)}
+
+
+def _max_rel(a, b):
+    return float(np.max(np.abs(a - b) / np.abs(b)))
+
+
+@pytest.mark.parametrize("case", LOOP_DESIGNS, ids=[f"{r}-{k}" for r, k in LOOP_DESIGNS])
+def test_loop_gains_match_independently_broken_loops_and_the_design_figures(loop_cases, case):
+    """report.loop_gains (margins' state-space loop at a time) against loops broken by
+    python-control ``feedback``, by a per-frequency Schur complement, and by the former
+    close_loop route (1/S - 1), on the report's grid; and identical to what design_figures
+    draws (margins.rig_loop_transfer)."""
+    import control
+
+    from avis_design import margins
+
+    rig, model, ctrl, plant, f = loop_cases[case]
+    gains = report.loop_gains(plant, [ctrl], f)
+    assert list(gains) == ctrl.output_names
+    refs = {"feedback": _explicit_loops(plant, ctrl, f), "schur": _schur_loops(plant, ctrl, f),
+            "close_loop": _close_loop_route(plant, ctrl, f)}
+    lat = margins.loop_at_a_time(margins.rig_loop_transfer(model, ctrl))
+    for u, Li in zip(ctrl.output_names, lat):
+        for name, ref in refs.items():
+            assert _max_rel(gains[u], ref[u]) < 1e-9, (u, name, _max_rel(gains[u], ref[u]))
+        Lw = np.squeeze(control.frequency_response(Li, 2 * np.pi * f).complex)
+        assert _max_rel(gains[u], Lw) < 1e-12, u
+        # not a trivially small or constant loop: it crosses |L| = 1 on the grid
+        assert np.abs(gains[u]).min() < 1.0 < np.abs(gains[u]).max(), u
+
+
+def test_loop_gains_sign_convention_and_bad_inputs(loop_cases):
+    """Negative-feedback convention: the stage PID (error input e = r - delta_x, u = K e) has
+    L = +P K with P the force -> delta_x compliance (u = -K P u around the loop); a controller
+    reading a signal the plant does not output, and an empty list, are refused by name."""
+    import control
+
+    from avis_design.controller import Controller, Signal
+
+    rig, model, pid, plant, f = loop_cases[("stage-on-avis", "pid")]
+    L = report.loop_gains(plant, [pid], f)["F_a"]
+    w = 2 * np.pi * f
+    P = np.squeeze(control.frequency_response(plant[plant.output_labels.index("delta_x"),
+                                                    plant.input_labels.index("F_a")], w).complex)
+    K = np.squeeze(control.frequency_response(pid.sys, w).complex)
+    np.testing.assert_allclose(L, P * K, rtol=1e-9)
+    # a floor feedforward reads the floor acceleration, which the plant (floor=None) does not output
+    ff = Controller(control.ss([], [], [], [[1.0]]), "ff", rig.id, (Signal("x0_ddot", "m/s^2"),), (Signal("F_a", "N"),))
+    with pytest.raises(ValueError, match="controller 'ff' input 'x0_ddot' is neither a plant output"):
+        report.loop_gains(plant, [ff], f)
+    with pytest.raises(ValueError, match="at least one controller"):
+        report.loop_gains(plant, [], f)
