@@ -54,11 +54,15 @@ print("initial stage weights [m_a, d_a, k_a]:", setup.wa0)
 print("S^-1 spectral radii:", feaf.spectral_radius(setup.Gi_inv), feaf.spectral_radius(setup.Ga_inv))
 
 # %% [markdown]
-# ## Adaptation: NLMS, a fast phase then a fine phase (smaller step), both laws at once
+# ## Adaptation: NLMS (mu = 0.02), both laws at once, in two records
+#
+# The second record continues from the first and its weights are averaged over its second
+# half.  A smaller step in the second record (a "fine phase") would converge further to
+# FeAF's stationary point, which is *worse* on the measured output (module docstring).
 
 # %%
 run1 = feaf.adapt(setup, duration_s=DURATION, law="nlms", mu=0.02, seed=0)
-run2 = feaf.adapt(setup, duration_s=DURATION, law="nlms", mu=0.002, seed=1,
+run2 = feaf.adapt(setup, duration_s=DURATION, law="nlms", mu=0.02, seed=1,
                   W0=run1.W_final, wa0=run1.wa_final, average_s=min(DURATION / 2, 5.0))
 W, wa = run2.W_converged, run2.wa_converged
 m_a = setup.model.values["m_a"]
@@ -103,7 +107,6 @@ ev0 = feaf.evaluate(setup, setup.W0, setup.wa0)
 text = ("converged FeAF\n" + ev.table() + "\n\nmodel weights (no adaptation)\n" + ev0.table()
         + f"\n\nstage error (reference only): rms {ev.stage_error_rms_m:.3g} m, peak {ev.stage_error_peak_m:.3g} m")
 print(text)
-(OUT / "feaf_attenuation.txt").write_text(text + "\n")
 assert np.all(ev.attenuation > ev0.attenuation)
 
 # %% [markdown]
@@ -111,12 +114,16 @@ assert np.all(ev.attenuation > ev0.attenuation)
 
 # %%
 spec = feaf.noisy_spectra(setup, W, wa, duration_s=max(4.0, DURATION / 2), seed=7)
+# the independent reference: frozen weights that minimise the true payload accelerations
+W_ls, wa_ls = feaf.least_squares_weights(setup, duration_s=max(4.0, DURATION / 2), seed=3)
+spec_ls = feaf.noisy_spectra(setup, W_ls, wa_ls, duration_s=max(4.0, DURATION / 2), seed=7)
 f = spec["f_hz"]
 fig, axes = plt.subplots(1, 2, figsize=(11, 4))
 for ax, key, floor_key, unit in ((axes[0], "z1_ddot", "z0_ddot", "m/s^2"), (axes[1], "theta_ddot", "theta0_ddot", "rad/s^2")):
     ax.loglog(f[1:], spec["floor"][floor_key][1:], label="floor $S_{a_0a_0}$", color="0.6")
     ax.loglog(f[1:], spec["passive"][key][1:], label="passive")
     ax.loglog(f[1:], spec["active"][key][1:], label="active (FeAF converged)")
+    ax.loglog(f[1:], spec_ls["active"][key][1:], lw=0.8, label="active, least-squares weights")
     ax.loglog(f[1:], spec["noise_only"][key][1:], "--", label="output noise")
     ax.set_xlim(1, 1000)
     ax.set_ylim(bottom=0.1 * np.min(spec["noise_only"][key][1:]))
@@ -126,10 +133,52 @@ for ax, key, floor_key, unit in ((axes[0], "z1_ddot", "z0_ddot", "m/s^2"), (axes
     ax.legend(fontsize=8)
 fig.tight_layout()
 fig.savefig(OUT / "feaf_psd.png", dpi=110)
+
+# %% [markdown]
+# ## Seed Table 1, measured the seed's way
+#
+# Table 1 is "the attenuation of the peak height" in the PSDs of Fig. 8: a power ratio of
+# the noisy record, at the stated resolution.  Next to it the exact amplitude ratio of the
+# frozen loop (noise-free) and its square.  Over 10-100 Hz the FeAF result sits above the
+# output noise (seed: "almost equal to the output noise after 10 Hz"); the least-squares
+# weights show what this basis can do on the output: FeAF minimises the force-level
+# filtered error, which weighs the suspension band less (see the module docstring).
+
+# %%
+t1 = feaf.table1(ev, spec)
+band = (f > 10) & (f < 100)
+over = {lab: float(np.median(sp["active"]["theta_ddot"][band] / sp["noise_only"]["theta_ddot"][band]))
+        for lab, sp in (("FeAF", spec), ("least squares", spec_ls))}
+t1 += "\n\nmedian active / output-noise PSD of theta'' over 10-100 Hz: " + ", ".join(f"{k} {v:.3g}" for k, v in over.items())
+print(t1)
+(OUT / "feaf_attenuation.txt").write_text(text + "\n\nseed Table 1 measure\n" + t1 + "\n")
 print("measured harmonics (synchronous average) passive:", spec["passive"]["harmonics"])
 print("measured harmonics active:", spec["active"]["harmonics"], "estimate floor:", spec["active"]["harmonic_floor"])
 print("stage error with noise: rms %.3g m, peak %.3g m" % (spec["active"]["stage_error_rms_m"],
                                                            spec["active"]["stage_error_peak_m"]))
+
+# %% [markdown]
+# ## The weak-integrator corner: accuracy against drift (eq. 17)
+#
+# A lower weak-integrator corner makes the floor basis exact further down and brings the
+# active PSD to the output noise; the price is drift: the weakly integrated floor-sensor
+# noise, which the payload follows quasi-statically.  The error corner (5 Hz) keeps that
+# drift out of the adaptation's gradient.
+
+# %%
+rows = ["  weak integrator [Hz]   theta'' / output noise (10-100 Hz)   x0_hat drift [m]   theta0_hat drift [rad]"]
+for wi in (0.1, 0.03, 0.01):
+    s_wi = feaf.build_setup(rig, fs_hz=5000.0, weak_integrator_hz=wi)
+    r_wi = feaf.adapt(s_wi, duration_s=DURATION, mu=0.02, seed=0, average_s=DURATION / 2)
+    sp_wi = feaf.noisy_spectra(s_wi, r_wi.W_converged, r_wi.wa_converged, duration_s=max(4.0, DURATION / 2), seed=7)
+    b_wi = (sp_wi["f_hz"] > 10) & (sp_wi["f_hz"] < 100)
+    ratio = np.median(sp_wi["active"]["theta_ddot"][b_wi] / sp_wi["noise_only"]["theta_ddot"][b_wi])
+    d = feaf.weak_integrator_drift(s_wi)
+    rows.append(f"  {wi:20g}   {ratio:36.3g}   {d['x0']['position']:16.3g}   {d['theta0']['position']:22.3g}")
+corner_table = "\n".join(rows)
+print(corner_table)
+with open(OUT / "feaf_attenuation.txt", "a") as fh:
+    fh.write("\nweak-integrator corner trade-off\n" + corner_table + "\n")
 
 # %% [markdown]
 # ## What limits the attenuation: the zero-order hold
@@ -138,8 +187,7 @@ print("stage error with noise: rms %.3g m, peak %.3g m" % (spec["active"]["stage
 # held constant over each sample while the reaction force m r''(t) is continuous, a residual
 # that no weight removes. So the 25 and 35 Hz ceilings rise with the sample rate (measured:
 # about fs^1.5). The simple hold estimate 24 / (omega T)^2 (dotted) gives their order of
-# magnitude, not their slope. The noisy runs above sit lower still, because the floor
-# disturbance leaves an estimation error in the reference weights.
+# magnitude, not their slope.
 
 # %%
 from avis_design.adaptive.feaf import Noise

@@ -155,6 +155,76 @@ def test_noisy_psd_and_output_noise_limit(setup, nlms_run):
     assert spec["active"]["stage_error_rms_m"] < 1e-7
 
 
+def test_table1_measure_is_the_psd_peak_height_ratio(setup, nlms_run):
+    """Seed Table 1 ratios PSD peak heights (Fig. 8), i.e. powers.  Checked independently: a
+    tone-dominated passive PSD peak equals A^2 / 2 / ENBW (Hann: 1.5 bins) for the exact
+    steady-state amplitude A; and the converged FeAF beats every Table 1 entry on this model
+    (the seed's measured values include the unmodelled dynamics of the real rig)."""
+    W, wa = nlms_run.W_converged, nlms_run.wa_converged
+    spec = feaf.noisy_spectra(setup, W, wa, duration_s=6.0, seed=2)
+    ev = feaf.evaluate(setup, W, wa)
+    f, res = spec["f_hz"], spec["resolution_hz"]
+    assert res == 1.0
+    for j, h in enumerate((5.0, 15.0)):  # 25/35 Hz: the floor-driven suspension resonance adds to the passive peak
+        peak = spec["passive"]["theta_ddot"][np.argmin(np.abs(f - h))]
+        assert peak == pytest.approx(ev.theta_passive[j] ** 2 / 2 / (1.5 * res), rel=0.1)  # floor content adds at random
+    att = spec["psd_attenuation"]
+    assert np.all(att > np.array([feaf.SEED_TABLE1[h] for h in ev.harmonics_hz]))
+    text = feaf.table1(ev, spec)
+    assert "PSD peak ratio (1 Hz bins)" in text and "2.4e+06" in text
+    # the measure itself: a known pair of spectra, the peak searched +-1 bin around the harmonic
+    fk = np.arange(0.0, 50.0)
+    Sp, Sa = np.ones(50), np.ones(50)
+    Sp[16], Sa[15] = 400.0, 2.0
+    np.testing.assert_allclose(feaf.psd_peak_attenuation(fk, Sp, Sa, [15.0, 30.0]), [200.0, 1.0])
+    with pytest.raises(ValueError, match="outside the PSD's frequency range"):
+        feaf.psd_peak_attenuation(fk, Sp, Sa, [60.0])
+    with pytest.raises(ValueError, match="one length"):
+        feaf.psd_peak_attenuation(fk, Sp[:-1], Sa, [15.0])
+
+
+def test_least_squares_reference_recovers_the_mismatch_and_bounds_the_adaptation(setup, nlms_run):
+    """The output-optimal frozen weights (least squares on the true plant, by simulation of one
+    response per weight) recover the true parameters independently of FeAF, and agree with the
+    adapted weights where those are well determined.  On the broadband theta'' (10-100 Hz) the
+    least-squares weights sit near the output-noise limit while FeAF, which minimises the
+    force-level filtered error, leaves a larger floor residual (measured 1.9x vs 7.5x)."""
+    W, wa = feaf.least_squares_weights(setup, duration_s=6.0, seed=3)
+    m_a = setup.model.values["m_a"]
+    assert wa[0] == pytest.approx(1.05 * m_a, rel=2e-3)
+    assert W[0, 6] == pytest.approx(1.05 * m_a / 0.9, rel=2e-3)  # F_x: m_a r'' / k_act
+    assert W[1, 4] == pytest.approx(setup.W0[1, 4] / 0.9, rel=2e-3)  # F_z: -k_z z0 / k_act
+    assert W[0, 6] == pytest.approx(nlms_run.W_converged[0, 6], rel=0.03)
+    assert W[1, 4] == pytest.approx(nlms_run.W_converged[1, 4], rel=0.03)
+    ratio = {}
+    for label, (Wx, wx) in (("ls", (W, wa)), ("feaf", (nlms_run.W_converged, nlms_run.wa_converged))):
+        spec = feaf.noisy_spectra(setup, Wx, wx, duration_s=6.0, seed=2)
+        band = (spec["f_hz"] > 10) & (spec["f_hz"] < 100)
+        ratio[label] = np.median(spec["active"]["theta_ddot"][band] / spec["noise_only"]["theta_ddot"][band])
+    assert 1.0 <= ratio["ls"] < 4 and ratio["ls"] < ratio["feaf"] < 30
+    with pytest.raises(ValueError, match="skip_s"):
+        feaf.least_squares_weights(setup, duration_s=2.0, skip_s=2.0)
+
+
+def test_weak_integrator_drift_closed_form_matches_the_filtered_noise(stage_rig):
+    """var(n / (s + w)) = N^2 / (4 w), var(n / (s + w)^2) = N^2 / (8 w^3), checked against the
+    discrete basis filter run on 2000 s of white noise (a corner of 0.3 Hz keeps it short)."""
+    setup = feaf.build_setup(stage_rig, fs_hz=1250.0, weak_integrator_hz=0.3)
+    noise = feaf.Noise(floor_accel_density=(1e-6, 2e-6, 7e-6))
+    drift = feaf.weak_integrator_drift(setup, noise)
+    n = int(2000 * setup.fs_hz)
+    a = np.random.default_rng(0).standard_normal((n, 3)) * np.array(noise.floor_accel_density) * np.sqrt(setup.fs_hz / 2)
+    b_, a_ = setup.wi_filter
+    v = scipy.signal.lfilter(b_, a_, a, axis=0)
+    x = scipy.signal.lfilter(b_, a_, v, axis=0)
+    skip = int(60 * setup.fs_hz)  # the corner's settling (1/w ~ 0.5 s, a margin for x)
+    for j, f in enumerate(setup.model.floor_inputs):
+        assert np.std(v[skip:, j]) == pytest.approx(drift[f]["velocity"], rel=0.05)
+        assert np.std(x[skip:, j]) == pytest.approx(drift[f]["position"], rel=0.1)
+    # the default corner: 4.3 um for 1e-6 m/s^2/sqrt(Hz) (module docstring)
+    assert feaf.weak_integrator_drift(feaf.build_setup(stage_rig))["x0"]["position"] == pytest.approx(4.3e-6, rel=0.02)
+
+
 def _basis_record(setup, n: int, *, seed: int, floor_scale: float):
     """A record of the feedforward inputs (random floor accelerations, the seed reference) and the
     basis signals the simulation computes from it: (U, Psi, Psi_a)."""
@@ -193,6 +263,10 @@ def test_feaf_design_exports_with_setup_and_adaptation_section(stage_rig, tmp_pa
     assert np.array(fig["converged_weights"]).shape == (3, 9)
     assert fig["setup"]["S_inv_avis"]["spectral_radius"] < 1
     assert len(fig["theta_ddot_attenuation"]) == 4
+    assert fig["psd_resolution_hz"] == 1.0 and fig["seed_table1_psd_attenuation"] == [45.0, 1.3e5, 2.4e6, 1.0e4]
+    assert np.all(np.array(fig["theta_ddot_psd_attenuation"]) > 1e3)  # 2 s of adaptation: short of converged
+    assert 1.0 < fig["theta_ddot_over_output_noise_10_100_hz"] < 100
+    assert fig["floor_estimate_drift"]["theta0"]["position"] > fig["floor_estimate_drift"]["x0"]["position"] > 0
     assert doc["checks"]["passed"]
     # the on-line set-up is the file's validated adaptation section (format 2), started from
     # the converged weights; the adaptive runtime frozen reproduces the fixed filter

@@ -54,10 +54,22 @@ own output, so we realise eps = P^-1 y - u_fb (P the plant with the *other* loop
   W and L have closed forms (:func:`weak_double_filter`) and the nominal map
   u_ff -> eps equals z^-1 W (AVIS) and -z^-1 L (stage) to 1e-4 (test).  The measurements
   are strictly proper, hence eps(k) holds u(k-1): the update pairs eps(k) with Psi(k-1).
-* Two corners: ``weak_integrator_hz`` (0.1 Hz) for the floor basis, ``error_corner_hz``
-  (1 Hz) for the W filter of S^-1.  With one slow corner for both the NLMS loop has to
-  be slower than the W filter's memory (1.6 s at 0.1 Hz) or it goes unstable on the
-  low-frequency content of the weakly integrated accelerometer noise (measured).
+* Two corners: ``weak_integrator_hz`` (default 0.03 Hz) for the floor basis,
+  ``error_corner_hz`` (default 5 Hz) for the W filter of S^-1.  W = s^2/(s + w)^2 filters
+  both the error and the regressors, so |W|^2 is the frequency weighting of what FeAF
+  minimises: with the corner at 5 Hz the weighting leaves out the band below the reference
+  fundamental and the floor shakers, where the weakly integrated sensor noise drifts and
+  the weak integrators' basis error (~ w_wi / omega) is largest; the low weak-integrator
+  corner then makes the basis exact further down.  Measured (NLMS mu = 0.02, 8 s, noise
+  seeds 0 and 1; median theta'' PSD over the output-noise PSD on 10-100 Hz / amplitude
+  attenuation at 5 Hz): corners (0.1, 1) Hz 80-120x / 2e3-3.4e3; (0.1, 5) 49-61x;
+  (0.05, 5) 13-18x; (0.03, 5) 6-8x / 2.4e3-9e3; (0.01, 5) 2.7-2.8x / 3e3-5.5e3.  The price
+  of a low weak-integrator corner is drift (:func:`weak_integrator_drift`): the position
+  estimate's RMS error from the floor sensors' noise, which the payload follows
+  quasi-statically, 0.7 / 4.3 / 22 um at 0.1 / 0.03 / 0.01 Hz for 1e-6 m/s^2/sqrt(Hz).
+  With one slow corner for both (0.1 Hz) the NLMS loop has to be slower than the W filter's
+  memory (1.6 s) or it goes unstable on the low-frequency content of the weakly integrated
+  accelerometer noise (measured).
 
 Gain laws Gamma(k) (eq. 22 "NLMS, RLS and Kalman filtering")
 -----------------------------------------------------------
@@ -101,15 +113,39 @@ converged AVIS feedforward).  The noisy PSDs (Welch) and the output-noise limit 
 response of the measurement to the sensor noises alone = the part uncorrelated with a0 and
 r) are simulated separately.
 
+Seed Table 1 is a ratio of PSD peak heights (Fig. 8, "the attenuation of the peak height"),
+so a *power* ratio: :func:`noisy_spectra` measures it the same way (:func:`psd_peak_attenuation`,
+Welch, 1 Hz bins) and :func:`table1` sets it next to the exact amplitude ratio of
+:func:`evaluate` and the seed.  Measured (``design stage-on-avis --controller feaf``: NLMS, 8 s,
+weights averaged over the last 4 s, 8 s record; noise seeds 0-5): PSD peak ratios 3.1e5-9.7e5 /
+5.4e8-1.7e9 / 1.2e8-2.4e8 / 9.5e6-1.5e7 at 5/15/25/35 Hz against the seed's 45 / 1.3e5 /
+2.4e6 / 1.0e4 -- above every entry, by 50x at least (25 Hz); the real rig's unmodelled
+dynamics (the seed's remaining stage-error structure, hysteresis) are not in the model.
+The exact amplitude ratios are 1.1e3-9.4e3 / 2.6e4-5.8e5 / 2.8e4-7.1e4 / 5.4e3-3.0e4.  Where
+the active PSD has reached its broadband floor the PSD ratio depends on the resolution (a
+tone's PSD peak grows with the segment length): quote it with the resolution.
+
 What limits the attenuation (measured, ``tests/test_feaf.py``): without noise the 5 kHz
-loop reaches ~3e5 / 4e5 / 4e4 / 1.5e4 at 5/15/25/35 Hz, and the 25/35 Hz ceiling rises
-with the sample rate (25 Hz: 1.5e4 / 4.1e4 / 1.1e5 at 2.5 / 5 / 10 kHz) -- the feedforward
-force is zero-order held while the reaction force m r''(t) is continuous, a residual that
-no weight removes (the basis already uses hold-interval averages). It grows about as
-fs^-1.5; the simple hold estimate (omega T)^2 / 24 gives its order of magnitude.  With the seed scenario's floor excitation the reference weights
-carry an estimation error that scales with the floor level and shrinks slowly with the
-record: 8 s NLMS gives ~1e4, the seed's two-minute adaptation (RLS, lam = 1, 120 s)
-5e3 / 6.4e4 / 3.5e4 / 2.3e4 against the seed's Table 1 45 / 1.3e5 / 2.4e6 / 1.0e4.
+loop reaches ~1.5e5 / 4.7e5 / 4.2e4 / 1.4e4 (amplitude) at 5/15/25/35 Hz, and the 25/35 Hz ceiling
+rises with the sample rate (25 Hz: 1.5e4 / 4.1e4 / 1.1e5 at 2.5 / 5 / 10 kHz) -- the
+feedforward force is zero-order held while the reaction force m r''(t) is continuous, a
+residual that no weight removes (the basis already uses hold-interval averages). It grows
+about as fs^1.5; the simple hold estimate 24 / (omega T)^2 gives its order of magnitude.
+With the floor excitation the weights carry an estimation error that scales with the floor
+level and shrinks slowly with the record.
+
+Broadband (seed Fig. 8: active "almost equal to the output noise after 10 Hz"): the
+converged FeAF leaves theta'' at a median 6-10x the output-noise PSD over 10-100 Hz (design,
+seeds 0-5; with the old corners 0.1 / 1 Hz it was 80-120x, most of it at the 20-30 Hz
+suspension band).  :func:`least_squares_weights` -- the frozen weights that minimise the
+*true payload accelerations*, fitted by simulation, an independent reference -- reaches 1.9x
+with the same basis, and recovers the mismatch to 0.1 %.  The rest is the criterion: FeAF's
+stationary point minimises the filtered error eps = PS^-1 y, a force-level residual
+weighted by |W|^2, and where the basis cannot represent everything (weak integrators, hold)
+that weighs frequencies differently from the output.  Going further to that stationary
+point is no better on the output (RLS, lam = 1, 40 s: 13x).  An output-weighted criterion
+(filtered-x through the nominal PS) would close the gap at the cost of the delay-free
+gradient that motivates FeAF: not done here.
 
 On line (controller file): :func:`adaptation_section` writes the set-up -- the basis filters
 as one discrete state space (:func:`basis_filter_ss`), the S^-1 models as one discrete state
@@ -401,7 +437,7 @@ def _discrete_mechanics(model, mismatch, floor, T):
     return np.asarray(Pd.A, dtype=float), np.asarray(Pd.B, dtype=float), C[:n], C[n:2 * n]
 
 
-def build_setup(rig, *, fs_hz: float = 5000.0, weak_integrator_hz: float = 0.1, error_corner_hz: float = 1.0,
+def build_setup(rig, *, fs_hz: float = 5000.0, weak_integrator_hz: float = 0.03, error_corner_hz: float = 5.0,
                 stage_filter_hz: float = 300.0,
                 zeta: float = 1.0, pid_crossover_hz: float = 120.0) -> FeAFSetup:
     """Derive the FeAF set-up of ``stage-on-avis`` from the rig model (nominal values)."""
@@ -576,6 +612,23 @@ def floor_signal(n: int, fs_hz: float, noise: Noise, rng: np.random.Generator, f
 
 def _white(n, density, fs_hz, rng):
     return rng.standard_normal((n, np.size(density))) * (np.atleast_1d(density) * np.sqrt(fs_hz / 2))
+
+
+def weak_integrator_drift(setup: FeAFSetup, noise: Noise | None = None) -> dict:
+    """RMS random error of the floor velocity and position estimates from the floor sensors'
+    white noise (eq. 17): v0_hat = n / (s + w), x0_hat = n / (s + w)^2, w = 2 pi
+    ``weak_integrator_hz``.  Closed form for a one-sided density N: var(v0_hat) = N^2 / (4 w),
+    var(x0_hat) = N^2 / (8 w^3).  It sits at frequencies around the corner; through the floor
+    feedforward (F = K0 x0_hat + D0 v0_hat on a payload held by K) the payload follows it
+    quasi-statically, so x0_hat's RMS is the payload drift the weak integrators cost.  A lower
+    corner makes the basis exact further down (relative error ~ w / omega) and the drift
+    larger (~ w^-1.5): the trade-off of eq. 17.  Returns ``{floor axis: {"velocity", "position"}}``
+    in m/s, m (rad/s, rad for rotations)."""
+    noise = Noise() if noise is None else noise
+    w = 2 * np.pi * setup.weak_integrator_hz
+    dens = np.broadcast_to(np.atleast_1d(noise.floor_accel_density), (len(setup.model.floor_inputs),))
+    return {f: {"velocity": float(N / np.sqrt(4 * w)), "position": float(N / np.sqrt(8 * w**3))}
+            for f, N in zip(setup.model.floor_inputs, dens)}
 
 
 def basis_signals(setup: FeAFSetup, ref: dict, a0_meas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -812,8 +865,12 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
 
 
 # --------------------------------------------------------------------------------------
-# optimal weights for reference (least squares on the true plant) and evaluation
+# evaluation
 # --------------------------------------------------------------------------------------
+# Seed 000 Table 1: "attenuation of the peak height" of the theta_x'' PSD (Fig. 8) at the
+# reference harmonics, passive / active, measured.  A ratio of PSD peaks is a *power* ratio.
+SEED_TABLE1 = {5.0: 45.0, 15.0: 1.3e5, 25.0: 2.4e6, 35.0: 1.0e4}
+
 @dataclass
 class Evaluation:
     harmonics_hz: np.ndarray
@@ -824,11 +881,11 @@ class Evaluation:
     stage_error_peak_m: float
 
     def table(self) -> str:
-        seed = {5.0: 45.0, 15.0: 1.3e5, 25.0: 2.4e6, 35.0: 1.0e4}
-        rows = ["  f [Hz]   passive [rad/s^2]   active [rad/s^2]   attenuation   seed Table 1"]
+        """Amplitudes, their ratio and its square (the power ratio, Table 1's kind of number)."""
+        rows = ["  f [Hz]   passive [rad/s^2]   active [rad/s^2]   amplitude ratio   power ratio   seed Table 1"]
         for f, p, a, at in zip(self.harmonics_hz, self.theta_passive, self.theta_active, self.attenuation):
-            s = seed.get(float(f))
-            rows.append(f"  {f:6.1f}   {p:16.4g}   {a:16.4g}   {at:11.4g}   {s if s else '-':>10}")
+            s = SEED_TABLE1.get(float(f))
+            rows.append(f"  {f:6.1f}   {p:16.4g}   {a:16.4g}   {at:15.4g}   {at**2:11.4g}   {f'{s:.3g}' if s else '-':>10}")
         return "\n".join(rows)
 
 
@@ -892,6 +949,117 @@ def evaluate(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, *, mismatch: Misma
                       amp["passive"] / amp["active"], float(np.sqrt(np.mean(e**2))), float(np.max(np.abs(e))))
 
 
+def psd_peak_attenuation(f_hz: np.ndarray, S_passive: np.ndarray, S_active: np.ndarray,
+                         harmonics_hz: Sequence[float] = (5.0, 15.0, 25.0, 35.0), half_width_bins: int = 1) -> np.ndarray:
+    """Seed Table 1's measure: passive / active ratio of the PSD *peak heights* at each harmonic.
+
+    The peak height is the largest PSD value within ``half_width_bins`` bins of the harmonic
+    (Welch bins need not fall on it).  PSDs are powers, so this is a power ratio: the square
+    of the amplitude ratio where both spectra are tone-dominated.  Where the active spectrum
+    has reached its broadband floor (seed: "almost equal to the output noise after 10 Hz")
+    the ratio depends on the resolution (a tone's PSD peak grows with the segment length, a
+    broadband floor does not): quote it with the resolution.
+    """
+    f = np.asarray(f_hz, dtype=float)
+    Sp, Sa = np.asarray(S_passive, dtype=float), np.asarray(S_active, dtype=float)
+    if not (f.shape == Sp.shape == Sa.shape) or f.ndim != 1 or f.size < 3:
+        raise ValueError(f"f_hz, S_passive and S_active must be 1-D of one length, got {f.shape}, {Sp.shape}, {Sa.shape}")
+    if half_width_bins < 0:
+        raise ValueError(f"half_width_bins must be >= 0, got {half_width_bins!r}")
+    out = []
+    for h in harmonics_hz:
+        if not f[0] <= h <= f[-1]:
+            raise ValueError(f"harmonic {h} Hz is outside the PSD's frequency range [{f[0]:g}, {f[-1]:g}] Hz")
+        k = int(np.argmin(np.abs(f - h)))
+        sl = slice(max(0, k - half_width_bins), k + half_width_bins + 1)
+        out.append(np.max(Sp[sl]) / max(np.max(Sa[sl]), 1e-300))
+    return np.asarray(out)
+
+
+def table1(ev: Evaluation, spectra: dict) -> str:
+    """Seed Table 1 next to ours: the exact amplitude ratio (noise-free steady state), its square,
+    and the seed's own measure, the PSD peak-height ratio of the noisy record (:func:`noisy_spectra`)."""
+    res = spectra["resolution_hz"]
+    att = spectra["psd_attenuation"]
+    rows = [f"  f [Hz]   amplitude ratio   its square   PSD peak ratio ({res:g} Hz bins)   seed Table 1 (PSD peaks)"]
+    for f, a, p in zip(ev.harmonics_hz, ev.attenuation, att):
+        s = SEED_TABLE1.get(float(f))
+        rows.append(f"  {f:6.1f}   {a:15.3g}   {a**2:10.3g}   {p:27.3g}   {f'{s:.3g}' if s else '-':>24}")
+    return "\n".join(rows)
+
+
+def least_squares_weights(setup: FeAFSetup, *, mismatch: Mismatch | None = None, noise: Noise | None = None,
+                          duration_s: float = 8.0, seed: int = 0, structure: str = "model",
+                          skip_s: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """The best frozen weights this basis allows on the *true* (mismatched) plant, by least
+    squares: an independent reference for what :func:`adapt` converges to.
+
+    The frozen loop is linear in the weights, so every output is the W = 0 response plus one
+    simulated response per adapted weight (mask of :func:`structure_mask`).  First the stage
+    weights w_a minimise the true stage error e = r - delta_x (with the model's AVIS weights),
+    then the AVIS weights minimise the true payload accelerations x1'', z1'', theta'' (each
+    axis scaled by its W = 0 RMS, so the criterion has no units).  Same scenario signals as
+    :func:`adapt` (floor, reference, sensor noise through the measured floor basis); the
+    first ``skip_s`` are dropped (start-up).  This minimises the *output*; FeAF minimises the
+    filtered error eps = PS^-1 y, the force-level residual, which weighs frequencies
+    differently where the basis cannot represent everything.  Returns ``(W, w_a)``.
+    """
+    mismatch = Mismatch.seed_test(setup.model) if mismatch is None else mismatch
+    noise = Noise() if noise is None else noise
+    if not np.isfinite(duration_s) or not 0 <= skip_s < duration_s - 1.0:
+        raise ValueError(f"need duration_s > skip_s + 1 s and skip_s >= 0, got {duration_s!r}, {skip_s!r}")
+    T, fs, n, t, ref, a0, nse, Psi, Psi_a, _ = _scenario_signals(setup, duration_s, seed, noise)
+    cl = closed_loop(setup, mismatch, avis_feedback=True, with_filtered_error=False)
+    ins, outs = list(cl.input_labels), list(cl.output_labels)
+    sel = [outs.index(o) for o in ("x1_ddot_true", "z1_ddot_true", "theta_ddot_true", "e_true")]
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (cl.A, cl.B, cl.C, cl.D))
+    k0 = int(round(skip_s * fs))
+
+    def response(U):
+        return scipy.signal.dlsim((A, B, C[sel], D[sel], T), U)[1][k0:]
+
+    def solve(cols, target):
+        M = np.stack(cols, axis=1)
+        sc = np.linalg.norm(M, axis=0) + 1e-300
+        w, *_ = np.linalg.lstsq(M / sc, -target, rcond=None)
+        return w / sc
+
+    U_dist = np.zeros((n, cl.ninputs))
+    U_dist[:, ins.index("r")] = ref["r"]
+    U_dist[:, [ins.index(f"a0_{f}") for f in setup.model.floor_inputs]] = a0
+    U_dist[:, [ins.index(f"n_{y}") for y in MEAS]] = nse
+    avis = [ins.index(f"ff_{a}") for a in AVIS_INPUTS]
+    # stage weights on the stage error, the AVIS on the model's weights
+    U0 = U_dist.copy()
+    U0[:, avis] = Psi @ setup.W0.T
+    base = response(U0)[:, 3]
+    cols = []
+    for j in range(Psi_a.shape[1]):
+        U = np.zeros((n, cl.ninputs))
+        U[:, ins.index("ff_F_a")] = Psi_a[:, j]
+        cols.append(response(U)[:, 3])
+    wa = solve(cols, base)
+    # AVIS weights on the payload accelerations
+    U0 = U_dist.copy()
+    U0[:, ins.index("ff_F_a")] = Psi_a @ wa
+    base = response(U0)[:, :3]
+    scale = np.sqrt(np.mean(base**2, axis=0)) + 1e-300
+    mask = structure_mask(setup, structure)
+    idx, cols = [], []
+    for i, col in enumerate(avis):
+        for j in range(Psi.shape[1]):
+            if mask[i, j]:
+                U = np.zeros((n, cl.ninputs))
+                U[:, col] = Psi[:, j]
+                cols.append((response(U)[:, :3] / scale).ravel())
+                idx.append((i, j))
+    w = solve(cols, (base / scale).ravel())
+    W = np.zeros_like(setup.W0)
+    for (i, j), v in zip(idx, w):
+        W[i, j] = v
+    return W, wa
+
+
 def noisy_spectra(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, *, mismatch: Mismatch | None = None,
                   noise: Noise | None = None, duration_s: float = 8.0, seed: int = 1,
                   nperseg: int | None = None) -> dict:
@@ -899,7 +1067,9 @@ def noisy_spectra(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, *, mismatch: 
     passive vs active (frozen weights), the floor PSD, and the output-noise limit (the
     measurement's response to the sensor noises alone).  Also the harmonic amplitudes of
     the measured theta'' estimated by synchronous averaging over whole periods (with the
-    floor of that estimate), and the stage error statistics."""
+    floor of that estimate), the stage error statistics, and seed Table 1's measure
+    ``psd_attenuation`` (:func:`psd_peak_attenuation` of theta'' at 5/15/25/35 Hz) with its
+    ``resolution_hz`` (Welch, Hann window, ``nperseg`` samples, default 1 s)."""
     mismatch = Mismatch.seed_test(setup.model) if mismatch is None else mismatch
     noise = Noise() if noise is None else noise
     T, fs, n, t, ref, a0, nse, Psi, Psi_a, _ = _scenario_signals(setup, duration_s, seed, noise)
@@ -938,6 +1108,10 @@ def noisy_spectra(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, *, mismatch: 
     fa, Sa = scipy.signal.welch(a0[int(fs):], fs=fs, nperseg=nperseg, axis=0)
     out["floor"] = {"x0_ddot": Sa[:, 0], "z0_ddot": Sa[:, 1], "theta0_ddot": Sa[:, 2]}
     out["f_hz"] = f
+    out["resolution_hz"] = fs / nperseg
+    out["harmonics_hz"] = [5.0, 15.0, 25.0, 35.0]
+    out["psd_attenuation"] = psd_peak_attenuation(f, out["passive"]["theta_ddot"], out["active"]["theta_ddot"],
+                                                  out["harmonics_hz"])
     return out
 
 
