@@ -42,10 +42,48 @@ OUT.mkdir(parents=True, exist_ok=True)
 DURATION = float(os.environ.get("AVIS_FEAF_DURATION_S", "10"))
 
 # %% [markdown]
+# ## Fixed floor feedforward first: eq. (10) with weak integrators (17) and the actuator pole (29-30)
+#
+# The model-based floor feedforward (``design stage-on-avis --controller floor-ff``) next to
+# the skyhook: the floor -> payload transmissibility of theta for several weak-integrator
+# corners (the residual is ~ 2 w_wi / omega of the floor force), and with voltage-driven
+# actuators (200 Hz pole) with and without the inverse actuator dynamics of eq. (30).
+
+# %%
+from avis_design.controllers.floor_feedforward import ActuatorModel, floor_transmissibility
+
+rig = rigs.load("stage-on-avis")
+model = rig.derive("kane")
+f_tr = np.logspace(-0.5, 2.5, 300)
+pair = ("theta0", "theta")
+fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+T_ref = floor_transmissibility(model, f_tr, weak_integrator_hz=None)
+for ax in axes:
+    ax.loglog(f_tr, T_ref["passive"][pair], "k--", lw=1, label="passive")
+    ax.loglog(f_tr, T_ref["skyhook"][pair], "k-", lw=1, label="skyhook")
+for wi in (0.3, 0.1, 0.03, 0.01):
+    T_wi = floor_transmissibility(model, f_tr, weak_integrator_hz=wi)
+    axes[0].loglog(f_tr, T_wi["skyhook+ff"][pair], label=f"+ floor ff, corner {wi:g} Hz")
+act = ActuatorModel(k_m=1.0, pole_hz=200.0)
+for inv, style in ((True, "-"), (False, ":")):
+    T_a = floor_transmissibility(model, f_tr, weak_integrator_hz=0.03, actuator=act, invert_actuator=inv)
+    axes[1].loglog(f_tr, T_a["skyhook+ff"][pair], style,
+                   label=f"+ floor ff, 200 Hz actuator pole {'inverted (eq. 30)' if inv else 'not inverted'}")
+for ax, title in zip(axes, ("weak-integrator corner (eq. 17)", "actuator pole (eqs. 29-30)")):
+    ax.set_xlabel("f [Hz]")
+    ax.set_ylabel("|theta'' / theta0''| [-]")
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+fig.tight_layout()
+fig.savefig(OUT / "feaf_floor_transmissibility.png", dpi=110)
+band_tr = (f_tr > 10) & (f_tr < 100)
+print("median skyhook / (skyhook + floor ff) over 10-100 Hz, corner 0.03 Hz:",
+      np.median(T_ref["skyhook"][pair][band_tr] / floor_transmissibility(model, f_tr, weak_integrator_hz=0.03)["skyhook+ff"][pair][band_tr]))
+
+# %% [markdown]
 # ## Set-up from the model: basis functions and S^-1
 
 # %%
-rig = rigs.load("stage-on-avis")
 setup = feaf.build_setup(rig, fs_hz=5000.0)
 print("AVIS basis Psi(k):", setup.basis_names)
 print("stage basis Psi_a(k):", setup.stage_basis_names)

@@ -287,7 +287,7 @@ def test_feaf_design_exports_with_setup_and_adaptation_section(stage_rig, tmp_pa
 def test_notebook_executes(run_notebook, monkeypatch):
     monkeypatch.setenv("AVIS_FEAF_DURATION_S", "3")
     out = run_notebook("feaf.py")
-    for name in ("feaf_psd.png", "feaf_weights.png", "feaf_hold_ceiling.png"):
+    for name in ("feaf_psd.png", "feaf_weights.png", "feaf_hold_ceiling.png", "feaf_floor_transmissibility.png"):
         assert (out / name).stat().st_size > 10_000
     table = (out / "feaf_attenuation.txt").read_text()
     assert "seed Table 1" in table and "2.4e+06" in table.replace("2400000.0", "2.4e+06")

@@ -624,11 +624,12 @@ def weak_integrator_drift(setup: FeAFSetup, noise: Noise | None = None) -> dict:
     corner makes the basis exact further down (relative error ~ w / omega) and the drift
     larger (~ w^-1.5): the trade-off of eq. 17.  Returns ``{floor axis: {"velocity", "position"}}``
     in m/s, m (rad/s, rad for rotations)."""
+    from avis_design.controllers.floor_feedforward import weak_integrator_drift_rms
+
     noise = Noise() if noise is None else noise
-    w = 2 * np.pi * setup.weak_integrator_hz
     dens = np.broadcast_to(np.atleast_1d(noise.floor_accel_density), (len(setup.model.floor_inputs),))
-    return {f: {"velocity": float(N / np.sqrt(4 * w)), "position": float(N / np.sqrt(8 * w**3))}
-            for f, N in zip(setup.model.floor_inputs, dens)}
+    v, x = weak_integrator_drift_rms(dens, setup.weak_integrator_hz)
+    return {f: {"velocity": float(vi), "position": float(xi)} for f, vi, xi in zip(setup.model.floor_inputs, v, x)}
 
 
 def basis_signals(setup: FeAFSetup, ref: dict, a0_meas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

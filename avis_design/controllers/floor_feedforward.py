@@ -138,6 +138,21 @@ def floor_feedforward(
     )
 
 
+def weak_integrator_drift_rms(density: float | Sequence[float], weak_integrator_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """RMS of the weakly integrated white sensor noise (eq. 17): ``(velocity, position)`` errors
+    of v0_hat = n / (s + w) and x0_hat = n / (s + w)^2 for a one-sided noise density ``density``
+    (m/s^2/sqrt(Hz) or rad/s^2/sqrt(Hz)), w = 2 pi ``weak_integrator_hz``.  Closed form:
+    var(v0_hat) = N^2 / (4 w), var(x0_hat) = N^2 / (8 w^3).  The payload follows x0_hat
+    quasi-statically through the feedforward, so this is the drift the corner costs."""
+    w = 2 * np.pi * float(weak_integrator_hz)
+    if not np.isfinite(w) or w <= 0:
+        raise ValueError(f"weak_integrator_hz must be a finite positive corner (Hz), got {weak_integrator_hz!r}")
+    N = np.asarray(density, dtype=float)
+    if np.any(~np.isfinite(N)) or np.any(N < 0):
+        raise ValueError(f"noise densities must be finite and >= 0, got {density!r}")
+    return N / np.sqrt(4 * w), N / np.sqrt(8 * w**3)
+
+
 def floor_plant(model: MechanicalModel, outputs: Sequence[str], *, actuator: ActuatorModel | None = None,
                 actuators: Sequence[str] = ("F_x", "F_z", "M"), **overrides) -> control.StateSpace:
     """Plant with the floor entering as acceleration (inputs ``floor_<x0>_ddot``), the measured
