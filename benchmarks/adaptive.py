@@ -16,10 +16,13 @@ case (6 actuators, 6 floor axes -> 12 weak-integrator basis functions + r, r', r
 12 error inputs, a 72-state S^-1, every weight adapted).  Issue goal: the C update at
 >= 10 kHz for the 6-DOF case with margin.
 
-FxLMS (seed 004): ``avis_fxlms_step`` in C (fixed secondary-path model V, no probe noise,
-plain LMS step) and the Python runtime ``FxLMSRuntime.step`` on the same ring; our vectorised
-``FxLMS.command`` + ``update`` with on-line V identification against a plain per-sample
-Python loop (:func:`fxlms.reference_step_python`, the same algebra on lists).
+FxLMS (seed 004): ``avis_fxlms_step`` in C with a fixed secondary-path model V (no probe
+noise, plain LMS step) and with on-line identification (``avis_fxlms_init_ident``: probe noise
+from avis_probe_unit, V and a 2-tap tone filter H adapted, NLMS steps: the design's set-up),
+each against the Python runtime ``FxLMSRuntime.step`` in the same mode on the same ring; our
+vectorised ``FxLMS.command`` + ``update`` with on-line V identification against a plain
+per-sample Python loop (:func:`fxlms.reference_step_python`, the same algebra on lists).
+Goal: the identifying 6x6 update in C at >= 10 kHz with margin.
 
 Usage: ``.venv/bin/python benchmarks/adaptive.py [--samples N] [--rounds R]``
 """
@@ -39,7 +42,7 @@ import numpy as np
 from avis_design import export, runtime
 from avis_design.adaptive import fxlms
 from avis_design.controller import Controller, Signal
-from avis_design.runtime.adaptive import FeAFRuntime
+from avis_design.runtime.adaptive import FeAFRuntime, fxlms_ident_header
 
 FS = 5000.0
 RING = 1024
@@ -51,6 +54,9 @@ C_BENCH = r"""
 #include <time.h>
 #include "avis_adaptive.h"
 #include "bench.h"
+#ifdef BENCH_IDENT
+#include "bench_ident.h"
+#endif
 
 static double U[1024][%(nu)s], E[1024][%(ne)s];
 
@@ -66,13 +72,22 @@ int main(int argc, char **argv)
     static double work[BENCH_AD_WORK];
     avis_%(kind)s_config_t cfg = BENCH_AD_CONFIG;
     avis_%(kind)s_t s;
+#ifdef BENCH_IDENT_CONFIG
+    static double work_id[BENCH_IDENT_WORK];
+    avis_fxlms_ident_config_t id = BENCH_IDENT_CONFIG;
+#endif
     double y[%(ny)s], best = 1e30, sink = 0.0;
     long rounds = argc > 1 ? atol(argv[1]) : 200, i, k;
     /* stdin: the same 1024-sample ring the Python runtime runs on (u then e per sample) */
     for (k = 0; k < 1024; ++k)
         if (fread(U[k], sizeof(double), %(nu)s, stdin) != %(nu)s ||
             fread(E[k], sizeof(double), %(ne)s, stdin) != %(ne)s) return 2;
+#ifdef BENCH_IDENT_CONFIG
+    (void)work;
+    if (avis_fxlms_init_ident(&s, &cfg, &id, work_id) != AVIS_OK) return 3;
+#else
     if (avis_%(kind)s_init(&s, &cfg, work) != AVIS_OK) return 3;
+#endif
     for (i = 0; i < rounds; ++i) {
         double t0 = now(), t1;
         for (k = 0; k < 1024; ++k) {
@@ -169,8 +184,11 @@ def python_runtime(path: Path, U: np.ndarray, E: np.ndarray) -> float:
     return rate
 
 
-def c_runtime(header: Path, rounds: int, workdir: Path, U: np.ndarray, E: np.ndarray, kind: str = "feaf") -> float:
-    """Compile the timing program for ``kind`` against the exported header; C samples/s (NaN without cc)."""
+def c_runtime(header: Path, rounds: int, workdir: Path, U: np.ndarray, E: np.ndarray, kind: str = "feaf",
+              ident_section: dict | None = None) -> float:
+    """Compile the timing program for ``kind`` against the exported header; C samples/s (NaN without cc).
+
+    ``ident_section``: an FxLMS section run with on-line identification (avis_fxlms_init_ident)."""
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         return float("nan")
@@ -180,7 +198,12 @@ def c_runtime(header: Path, rounds: int, workdir: Path, U: np.ndarray, E: np.nda
     shutil.copy(runtime.adaptive_header_path(), workdir / "avis_adaptive.h")
     (workdir / "bench.c").write_text(C_BENCH % {"kind": kind, **C_SIZES[kind]})
     exe = workdir / "bench"
-    subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Werror", "-o", str(exe), "bench.c", "-lm"], cwd=workdir, check=True)
+    defs = []
+    if ident_section is not None:
+        (workdir / "bench_ident.h").write_text(fxlms_ident_header(ident_section, "bench"))
+        defs = ["-DBENCH_IDENT"]
+    subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Werror", *defs, "-o", str(exe), "bench.c", "-lm"], cwd=workdir,
+                   check=True)
     ring = np.ascontiguousarray(np.hstack([U[:RING], E[:RING]]), dtype="<f8").tobytes()
     out = subprocess.run([str(exe), str(rounds)], input=ring, capture_output=True, check=True).stdout.split()
     per_sample, diverged_at, adapting = float(out[0]), int(out[1]), int(out[2])
@@ -212,11 +235,17 @@ def bench_feaf(samples: int, rounds: int) -> None:
               f"{'yes' if c >= 1e4 else 'NO'} ({c / 1e4:.0f}x margin)")
 
 
-def bench_fxlms_c(cfg, samples: int, rounds: int) -> tuple[float, float]:
-    """C avis_fxlms_step (fixed V, no probe) vs the Python runtime on the same ring: samples/s."""
+def bench_fxlms_c(cfg, samples: int, rounds: int, ident: bool = False) -> tuple[float, float]:
+    """C avis_fxlms_step vs the Python runtime on the same ring: samples/s.
+
+    ``ident=False``: fixed V, no probe, plain LMS; ``True``: the design's identifying set-up
+    (probe aux_std 0.1, V and H (n_h = 2) adapted, NLMS steps mu_w 0.01, mu_v 0.1, mu_h 0.01)."""
     R, M, K, Nw, Nv = cfg
     rng = np.random.default_rng(3)
-    fx = fxlms.FxLMS(R, M, K, n_w=Nw, n_v=Nv, mu_w=1e-6, mu_v=0.0, aux_std=0.0, normalized=False)
+    if ident:
+        fx = fxlms.FxLMS(R, M, K, n_w=Nw, n_v=Nv, mu_w=0.01, mu_v=0.1, aux_std=0.1, n_h=2, mu_h=0.01, seed=2)
+    else:
+        fx = fxlms.FxLMS(R, M, K, n_w=Nw, n_v=Nv, mu_w=1e-6, mu_v=0.0, aux_std=0.0, normalized=False)
     fx.V[...] = 1e-2 * rng.standard_normal(fx.V.shape)
     section = {**fx.state_dict(), "kind": "fxlms", "fs_hz": FS, "reference_names": [f"u{i}" for i in range(R)],
                "error_names": [f"e{i}" for i in range(K)], "error_units": ["m/s^2"] * K,
@@ -228,12 +257,13 @@ def bench_fxlms_c(cfg, samples: int, rounds: int) -> tuple[float, float]:
     with tempfile.TemporaryDirectory(prefix="avis_bench_fx_") as tmp:
         tmp = Path(tmp)
         paths = export.write(ctrl, tmp, fs_hz=FS, formats=("json", "h"), basename="bench")
-        rt = runtime.load(paths["json"])
+        rt = runtime.load(paths["json"], on_divergence="raise")
         t0 = time.perf_counter()
         for k in range(samples):
             rt.step(ring[k % RING, :R], ring[k % RING, R:])
         py = samples / (time.perf_counter() - t0)
-        c = c_runtime(paths["h"], rounds, tmp, ring[:, :R], ring[:, R:], kind="fxlms")
+        c = c_runtime(paths["h"], rounds, tmp, ring[:, :R], ring[:, R:], kind="fxlms",
+                      ident_section=rt.section if ident else None)
     return c, py
 
 
@@ -297,6 +327,15 @@ def main(argv=None) -> None:
         py = bench_python(cfg, n_py, rng)
         print(f"{name:36s} {c:10.0f} {py_rt:11.0f} {vec:11.0f} {py:11.0f} {c / py_rt:8.0f} {vec / py:9.1f}  "
               f"{'yes' if c >= 1e4 else 'NO'} ({c / 1e4:.0f}x)")
+    print()
+    print("FxLMS with on-line identification (probe noise, V and H (2 taps) adapted, NLMS), samples/s:")
+    print(f"{'configuration':36s} {'C ident':>10s} {'Py rt ident':>11s} {'C fixed V':>10s} {'C/Py rt':>8s} "
+          f"{'ident/fixed':>11s}  10 kHz in C?")
+    for name, cfg in CONFIGS.items():
+        c_id, py_id = bench_fxlms_c(cfg, args.samples, args.rounds, ident=True)
+        c_fix, _ = bench_fxlms_c(cfg, min(args.samples, 500), args.rounds)
+        print(f"{name:36s} {c_id:10.0f} {py_id:11.0f} {c_fix:10.0f} {c_id / py_id:8.0f} {c_id / c_fix:11.2f}  "
+              f"{'yes' if c_id >= 1e4 else 'NO'} ({c_id / 1e4:.0f}x)")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from avis_design import rigs
-from avis_design.adaptive import fxlms
+from avis_design.adaptive import fxlms, probe_noise
 from avis_design.designs import cubic_hexapod as designs
 
 TONE = designs.TONE_HZ
@@ -180,7 +180,7 @@ def test_state_dict_round_trip_is_bit_identical(n_h):
     orig = _random_filter(n_h)
     d = json.loads(json.dumps(orig.state_dict()))
     expected = {"n_ref", "n_act", "n_err", "n_w", "n_v", "mu_w", "mu_v", "aux_std", "normalized", "remove_aux",
-                "seed", "leak", "n_h", "mu_h", "eps", "W", "V", "H", "adapting", "identifying"}
+                "seed", "leak", "n_h", "mu_h", "eps", "W", "V", "H", "adapting", "identifying", "probe_state"}
     assert set(d) == expected
     assert np.array(d["W"]).shape == (3, 2, 5) and np.array(d["V"]).shape == (2, 3, 7)
     copy = fxlms.FxLMS.from_state_dict(d)
@@ -205,11 +205,14 @@ def test_state_dict_flags_seed_and_extra_keys():
     w0 = copy.W.copy()
     _feed(copy, np.ones((50, 2)), np.ones((50, 2)))
     assert np.array_equal(copy.W, w0) and not np.array_equal(copy.V, orig.V)  # W frozen, V identified
-    # a different seed gives different aux noise, the same seed the same
-    a_same = _feed(fxlms.FxLMS.from_state_dict(d), np.zeros((20, 2)), np.zeros((20, 2)))[0]
-    a_ref = _feed(fxlms.FxLMS.from_state_dict(d), np.zeros((20, 2)), np.zeros((20, 2)))[0]
-    a_other = _feed(fxlms.FxLMS.from_state_dict({**d, "seed": 12}), np.zeros((20, 2)), np.zeros((20, 2)))[0]
+    # without a stored probe position: a different seed gives different aux noise, the same seed the same
+    fresh = {k: v for k, v in d.items() if k != "probe_state"}
+    a_same = _feed(fxlms.FxLMS.from_state_dict(fresh), np.zeros((20, 2)), np.zeros((20, 2)))[0]
+    a_ref = _feed(fxlms.FxLMS.from_state_dict(fresh), np.zeros((20, 2)), np.zeros((20, 2)))[0]
+    a_other = _feed(fxlms.FxLMS.from_state_dict({**fresh, "seed": 12}), np.zeros((20, 2)), np.zeros((20, 2)))[0]
     assert np.array_equal(a_same, a_ref) and not np.allclose(a_same, a_other)
+    assert np.array_equal(a_same, _feed(fxlms.FxLMS(2, 3, 2, n_w=5, n_v=7, aux_std=0.3, seed=11),
+                                        np.zeros((20, 2)), np.zeros((20, 2)))[0])
     assert fxlms.FxLMS.from_state_dict({**d, "seed": None}).seed is None
     with pytest.raises(ValueError, match="unknown key.*fs_hz"):
         fxlms.FxLMS.from_state_dict({**d, "fs_hz": 2000.0}, strict=True)
@@ -228,6 +231,9 @@ def test_state_dict_flags_seed_and_extra_keys():
     (lambda d: d.update(seed=1.5), "'seed' must be an int or None"),
     (lambda d: d.update(n_v=0), "n_v must be >= 1"),
     (lambda d: d.update(kind="feaf"), "'kind' is 'feaf'"),
+    (lambda d: d.update(probe_state="12"), "'probe_state' must be 16 hex digits"),
+    (lambda d: d.update(probe_state=17), "'probe_state' must be 16 hex digits"),
+    (lambda d: d.update(seed=-1), r"seed must be an integer in \[0, 2\*\*64\)"),
 ])
 def test_from_state_dict_rejects_bad_state(change, match):
     d = _random_filter().state_dict()
@@ -236,6 +242,32 @@ def test_from_state_dict_rejects_bad_state(change, match):
         fxlms.FxLMS.from_state_dict(d)
     with pytest.raises(ValueError, match="expected a dict"):
         fxlms.FxLMS.from_state_dict([1, 2])
+
+
+@pytest.mark.parametrize("n_before", [0, 1, 4095, 4096, 5000])
+def test_restored_filter_continues_the_probe_sequence(n_before):
+    """state_dict carries the probe position: the restored filter's xi(k) are the original's next ones
+    (also across the 4096-sample block boundaries of the vectorised draw)."""
+    import json
+
+    orig = fxlms.FxLMS(1, 3, 2, n_w=2, n_v=3, mu_w=0.0, mu_v=0.0, aux_std=0.25, seed=7)
+    for _ in range(n_before):
+        orig.command(np.zeros(1))
+    copy = fxlms.FxLMS.from_state_dict(json.loads(json.dumps(orig.state_dict())))
+    xi_o, xi_c = [], []
+    for _ in range(300):
+        orig.command(np.zeros(1))
+        copy.command(np.zeros(1))
+        xi_o.append(orig.xi_hist[:, 0].copy())
+        xi_c.append(copy.xi_hist[:, 0].copy())
+    assert np.array_equal(xi_o, xi_c)
+    # independent check: the probe values are the generator's, 3 channels per sample, times aux_std
+    z = probe_noise.ProbeNoise(3, seed=7).draw(n_before + 300)[n_before:]
+    assert np.array_equal(np.array(xi_o), z * 0.25) and np.std(xi_o) > 0.2
+    # probe=False does not advance the generator
+    p = orig.probe.state
+    orig.command(np.zeros(1), probe=False)
+    assert orig.probe.state == p and np.all(orig.xi_hist[:, 0] == 0)
 
 
 def test_simulate_tracks_the_model_and_the_true_path(rig):

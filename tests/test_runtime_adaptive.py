@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from avis_design import export, runtime
-from avis_design.adaptive import feaf, fxlms
+from avis_design.adaptive import feaf, fxlms, probe_noise
 from avis_design.controller import Controller, Signal
 from avis_design.export.jsonfile import ControllerFileError, payload_sha256
-from avis_design.runtime.adaptive import AdaptationDiverged, FeAFRuntime, FxLMSRuntime
+from avis_design.runtime.adaptive import AdaptationDiverged, FeAFRuntime, FxLMSRuntime, fxlms_ident_header
 
 CC = shutil.which("gcc") or shutil.which("cc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler found: the C adaptation tests are skipped")
@@ -395,6 +395,21 @@ def test_fxlms_runtime_replays_simulate(tmp_path):
     bad = _rewrite(path, tmp_path, lambda d: d["adaptation"].pop("n_v"))
     with pytest.raises(ControllerFileError, match="'adaptation.n_v'.*missing"):
         runtime.load(bad)
+    for field, change in [("adaptation.probe_state", lambda a: a.update(probe_state="0x12")),
+                          ("adaptation.probe_state", lambda a: a.update(probe_state=12)),
+                          ("adaptation.seed", lambda a: a.update(seed=-1)),
+                          ("adaptation.n_h", lambda a: a.update(n_h=17, H=[[[0.0] * 17]] * 2))]:
+        with pytest.raises(ControllerFileError) as info:
+            runtime.load(_rewrite(path, tmp_path, lambda d: change(d["adaptation"])))
+        assert info.value.field == field, str(info.value)
+    # the file's probe position: the runtime starts there, reset() returns there, a file without it
+    # (written before probe_state existed) restarts the probe from seed
+    assert rt.probe_state != probe_noise.seed_state(11)  # the simulation's draws moved it on
+    rt.reset()
+    assert rt.probe_state == probe_noise.state_from_hex(section["probe_state"]) == probe_noise.seed_state(11)
+    old_file = runtime.load(_rewrite(path, tmp_path, lambda d: d["adaptation"].pop("probe_state"), name="old.json"))
+    assert old_file.probe_state == probe_noise.seed_state(11)
+    assert np.array_equal([old_file.step(ref[k], res.e[k]) for k in range(50)], A[:50])
 
 
 FX_DRIVER = r"""
@@ -481,3 +496,243 @@ def test_export_at_another_rate_omits_the_section_and_says_so(setup, nlms, tmp_p
     assert "adaptation" not in doc and doc["format_version"] == 1
     assert any("adaptation section not written" in w for w in doc["checks"]["warnings"])
     assert isinstance(runtime.load(path), runtime.RuntimeController)
+
+
+# ---------------------------------------------------------------------------------------------
+# FxLMS with on-line secondary-path identification in C (probe noise, V and H adapted)
+# ---------------------------------------------------------------------------------------------
+FX_ID_DRIVER = r"""
+#include <stdio.h>
+#include "avis_adaptive.h"
+#include "fx_id.h"
+
+#define NW_ (FX_ID_AD_N_ACT * FX_ID_AD_N_REF * FX_ID_AD_N_W)
+#define NV_ (FX_ID_AD_N_ERR * FX_ID_AD_N_ACT * FX_ID_AD_N_V)
+#define NH_ (FX_ID_AD_N_ERR * FX_ID_AD_N_REF * FX_ID_AD_N_H + 1)
+
+/* stdin: n, then per sample: flag (1: with e, 0: without), u (N_REF), e (N_ERR);
+ * stdout per sample: f (N_ACT), W, V, H (after the sample); then diverged_at, the probe state (2 x 32 bits) */
+int main(void)
+{
+    static double work[FX_ID_AD_IDENT_WORK];
+    avis_fxlms_config_t cfg = FX_ID_AD_CONFIG;
+    avis_fxlms_ident_config_t id = FX_ID_AD_IDENT_CONFIG;
+    avis_fxlms_t s;
+    double flag, u[FX_ID_AD_N_REF], e[FX_ID_AD_N_ERR], f[FX_ID_AD_N_ACT], d, h[NH_];
+    long n, k;
+    int i;
+    if (avis_fxlms_ident_work_size(&cfg, &id) != FX_ID_AD_IDENT_WORK) return 6;
+    if (fread(&n, sizeof n, 1, stdin) != 1) return 2;
+    if (avis_fxlms_init_ident(&s, &cfg, &id, work) != AVIS_OK) return 3;
+    for (k = 0; k < n; ++k) {
+        if (fread(&flag, sizeof flag, 1, stdin) != 1) return 5;
+        if (fread(u, sizeof(double), FX_ID_AD_N_REF, stdin) != FX_ID_AD_N_REF) return 5;
+        if (fread(e, sizeof(double), FX_ID_AD_N_ERR, stdin) != FX_ID_AD_N_ERR) return 5;
+        avis_fxlms_step(&s, u, flag != 0.0 ? e : NULL, f);
+        for (i = 0; i < NH_ - 1; ++i) h[i] = s.H[i];
+        h[NH_ - 1] = 0.0;
+        fwrite(f, sizeof(double), FX_ID_AD_N_ACT, stdout);
+        fwrite(s.W, sizeof(double), NW_, stdout);
+        fwrite(s.V, sizeof(double), NV_, stdout);
+        fwrite(h, sizeof(double), NH_, stdout);
+    }
+    d = (double)s.diverged_at;
+    fwrite(&d, sizeof d, 1, stdout);
+    d = (double)(s.probe >> 32);
+    fwrite(&d, sizeof d, 1, stdout);
+    d = (double)(s.probe & 0xffffffffu);
+    fwrite(&d, sizeof d, 1, stdout);
+    return 0;
+}
+"""
+
+
+def _fx_id_case(tmp_path, *, n_act=2, n_err=2, n_w=4, n_v=16, n_h=2, normalized=True, remove_aux=True, leak=0.0,
+                seed=11, n=2000):
+    """An identifying FxLMS on a random plant: V identified first (control off, as the seed does), then
+    that state exported; simulate from it (the error record) and build the C driver."""
+    rng = np.random.default_rng(6)
+    plant = _fx_plant(rng, n_act=n_act, n_err=n_err)
+    mu = dict(mu_w=0.05, mu_v=0.05, mu_h=0.05) if normalized else dict(mu_w=1e-3, mu_v=0.1, mu_h=0.01)
+    fx = fxlms.FxLMS(1, n_act, n_err, n_w=n_w, n_v=n_v, aux_std=0.1, seed=seed, n_h=n_h, normalized=normalized,
+                     remove_aux=remove_aux, leak=leak, **mu)
+    t = np.arange(n) / plant.fs
+    ref = (np.sin(2 * np.pi * 50 * t) + 0.2 * np.sin(2 * np.pi * 170 * t))[:, None]
+    fxlms.simulate(plant, fx, ref, 0.1 * ref, control_on=n)  # identification only
+    fx.adapting = True  # the exported filter adapts W from zero and keeps identifying V
+    section = {**fx.state_dict(), "kind": "fxlms", "fs_hz": plant.fs, "reference_names": ["u_ref"],
+               "error_names": [f"e{i}" for i in range(n_err)], "error_units": ["m/s^2"] * n_err,
+               "actuator_names": [f"F{i}" for i in range(n_act)]}
+    ctrl = Controller(control.ss([], [], [], np.zeros((n_act, 1)), 1 / plant.fs), "fxlms", "test",
+                      (Signal("u_ref", "m/s^2"),), tuple(Signal(f"F{i}", "N") for i in range(n_act)), {},
+                      adaptation=section)
+    paths = export.write(ctrl, tmp_path, fs_hz=plant.fs, formats=("json", "h"), basename="fx_id")
+    fx = fxlms.FxLMS.from_state_dict(section)
+    res = fxlms.simulate(plant, fx, ref, 0.1 * ref, control_on=0)
+    d = tmp_path / "c"
+    d.mkdir()
+    shutil.copy(paths["h"], d / "fx_id.h")
+    stored = json.loads(Path(paths["json"]).read_text())["adaptation"]
+    header = Path(paths["h"]).read_text()  # the exporter carries the identification tables itself
+    assert "#define FX_ID_AD_C_SUPPORTED 1" in header and "#define FX_ID_AD_IDENTIFYING 1" in header
+    assert fxlms_ident_header(stored, "fx_id_ad") in header
+    shutil.copy(runtime.header_path(), d / "avis_runtime.h")
+    shutil.copy(runtime.adaptive_header_path(), d / "avis_adaptive.h")
+    (d / "driver.c").write_text(FX_ID_DRIVER)
+    proc = subprocess.run([CC, *CFLAGS, "-o", "driver", "driver.c", "-lm"], cwd=d, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    h = np.zeros(fx.V.shape)  # the true secondary path: one-sample delay, then C A^(j-2) Bu
+    for j in range(2, fx.n_v):
+        h[:, :, j] = plant.C @ np.linalg.matrix_power(plant.A, j - 2) @ plant.Bu
+    res.true_V = h
+    return paths["json"], d / "driver", fx, ref, res
+
+
+def _run_fx_c(exe, ref, E, flags, sizes):
+    n = ref.shape[0]
+    rows = np.hstack([flags[:, None], ref, E])
+    out = subprocess.run([str(exe)], input=np.int64(n).tobytes() + np.ascontiguousarray(rows, "<f8").tobytes(),
+                         capture_output=True, timeout=60)
+    assert out.returncode == 0, out.returncode
+    vals = np.frombuffer(out.stdout, dtype="<f8")
+    body = vals[:-3].reshape(n, sum(sizes))
+    cuts = np.cumsum(sizes)[:-1]
+    F, W, V, H = np.split(body, cuts, axis=1)
+    return F, W, V, H[:, :-1], int(vals[-3]), (int(vals[-2]) << 32) | int(vals[-1])
+
+
+def _run_fx_py(path, ref, E, flags, perturb=0.0):
+    rt = runtime.load(path)
+    rng = np.random.default_rng(0)
+    if perturb:
+        ref = ref * (1 + perturb * rng.standard_normal(ref.shape))
+        E = E * (1 + perturb * rng.standard_normal(E.shape))
+    F, W, V, H = [], [], [], []
+    for k in range(ref.shape[0]):
+        F.append(rt.step(ref[k], E[k] if flags[k] else None))
+        w = rt.weights
+        W.append(w["W"].ravel()), V.append(w["V"].ravel()), H.append(w["H"].ravel())
+    return np.array(F), np.array(W), np.array(V), np.array(H), rt
+
+
+@needs_cc
+@pytest.mark.parametrize("case", [
+    dict(n_h=2),
+    dict(n_h=0, leak=1e-4),
+    dict(n_h=3, normalized=False, remove_aux=False),
+    dict(n_act=6, n_err=6, n_w=8, n_v=32, n_h=2, n=6000),
+], ids=["2x2-nh2", "2x2-nh0-leak", "2x2-plain-lms-raw-error", "6x6-nh2"])
+def test_c_fxlms_identifying_equals_python(tmp_path, case):
+    """C avis_fxlms_step (probe, V and H identified on line) == the Python runtime: 1e-12 over the
+    first 100 samples, over the whole record within 3x the Python runtime's own sensitivity to
+    1-ulp input perturbations (and <= 1e-10); the last 50 samples without error (no probe, no update;
+    at the end, so that the probe in the recorded error stays aligned with the runtime's)."""
+    path, exe, fx, ref, res = _fx_id_case(tmp_path, **case)
+    n, M = ref.shape[0], fx.n_act
+    flags = np.ones(n)
+    flags[-50:] = 0.0
+    sizes = [M, fx.W.size, fx.V.size, fx.H.size + 1]
+    Fc, Wc, Vc, Hc, div, state = _run_fx_c(exe, ref, res.e, flags, sizes)
+    F, W, V, H, rt = _run_fx_py(path, ref, res.e, flags)
+    assert div == -1 and rt.diverged_at is None
+    assert state == rt.probe_state  # the same number of probe draws (none without e)
+    early = slice(0, 100)
+    for c_, p_ in ((Fc, F), (Wc, W), (Vc, V)):
+        assert rel(c_[early], p_[early]) <= 1e-12
+    if fx.n_h:
+        assert rel(Hc[early], H[early]) <= 1e-12
+    F1, W1, V1, _, _ = _run_fx_py(path, ref, res.e, flags, perturb=1e-16)
+    for c_, p_, p1 in ((Fc, F, F1), (Wc, W, W1), (Vc, V, V1)):
+        ulp, dev = rel(p1, p_), rel(c_, p_)
+        assert dev <= max(3 * ulp, 1e-12) and dev <= 1e-10, (dev, ulp)
+    # the run is meaningful: V (identified from the probe) is the plant's impulse response, it kept
+    # adapting in the record, W adapted from zero
+    V0 = np.array(rt.section["V"]).ravel()
+    if fx.normalized:
+        assert np.linalg.norm(V[-1] - res.true_V.ravel()) < 0.15 * np.linalg.norm(res.true_V)
+    assert np.linalg.norm(V[-1] - V0) > 1e-3 * np.linalg.norm(V0) and np.linalg.norm(W[-1]) > 1e-2
+    assert np.array_equal(W[-1], W[-51]) and np.array_equal(V[-1], V[-51])  # no update without e
+    assert np.array_equal(F[-50:], np.array([rt.filter.W[:, 0, :] @ ref[k - np.arange(fx.n_w), 0]
+                                             for k in range(n - 50, n)]))  # and no probe: the frozen FIR
+    # and the Python runtime replays the simulation up to there (same probe)
+    assert rel(F[:-50], res.a[:-50]) <= 1e-12
+
+
+@needs_cc
+def test_c_fxlms_identifying_divergence_stops_like_python(tmp_path):
+    """A non-finite error sample: C and the Python runtime discard that update (W, V, H) and stop there."""
+    path, exe, fx, ref, res = _fx_id_case(tmp_path, n=800)
+    E = res.e.copy()
+    E[500, 1] = np.inf
+    flags = np.ones(len(ref))
+    Fc, Wc, Vc, Hc, div, _ = _run_fx_c(exe, ref, E, flags, [fx.n_act, fx.W.size, fx.V.size, fx.H.size + 1])
+    with pytest.warns(RuntimeWarning, match="diverged at sample 500"):
+        F, W, V, H, rt = _run_fx_py(path, ref, E, flags)
+    assert div == rt.diverged_at == 500 and not rt.adapting
+    for c_, p_ in ((Wc, W), (Vc, V), (Hc, H)):
+        assert np.array_equal(c_[500], c_[499]) and np.array_equal(p_[500], p_[499])  # the update was discarded
+        assert np.array_equal(c_[-1], c_[499]) and np.isfinite(c_).all()  # frozen after the stop
+        assert rel(c_[:500], p_[:500]) <= 1e-10
+    assert np.isfinite(Fc).all() and rel(Fc, F) <= 1e-10
+
+
+def test_fxlms_ident_header_refuses_bad_sections():
+    fx = fxlms.FxLMS(1, 2, 2, n_w=3, n_v=4, n_h=2, seed=5)
+    sec = fx.state_dict()
+    text = fxlms_ident_header(sec, "abc")
+    assert "ABC_IDENT_CONFIG" in text and f"UINT64_C(0x{sec['probe_state']})" in text
+    # by hand: W 2*1*3, u history 1*4, g history 2*2*1*3, V 2*2*4, xi history 2*4, H 2*1*2, xi 2, eps + epsv 2*2
+    # (the C driver above checks the same number against avis_fxlms_ident_work_size)
+    assert "#define ABC_IDENT_WORK 56" in text
+    no_state = {k: v for k, v in sec.items() if k != "probe_state"}
+    assert f"UINT64_C(0x{5:016x})" in fxlms_ident_header(no_state, "abc")  # a fresh filter: the seed
+    with pytest.raises(ValueError, match="'probe_state' missing and 'seed' is null"):
+        fxlms_ident_header({**no_state, "seed": None}, "abc")
+    with pytest.raises(ValueError, match=r"lacks key\(s\) \['mu_h'\]"):
+        fxlms_ident_header({k: v for k, v in sec.items() if k != "mu_h"}, "abc")
+    with pytest.raises(ValueError, match="kind 'fxlms'"):
+        fxlms_ident_header({**sec, "kind": "feaf"}, "abc")
+    with pytest.raises(ValueError, match="C identifier"):
+        fxlms_ident_header(sec, "9x")
+    with pytest.raises(ValueError, match="'H' holds 2 numbers"):
+        fxlms_ident_header({**sec, "H": [[[0.0]], [[1.0]]]}, "abc")
+
+
+@needs_cc
+def test_c_runs_the_exported_hexapod_design_like_python(tmp_path):
+    """End to end: the cubic-hexapod ``fxlms`` design (2x2, n_v = 128, H with 2 taps, identified V and
+    the probe position after its 14 s run) exported, then 1 s more on the post-step plant in the
+    Python runtime and in C: C == Python (1e-12 over 100 samples, rounding limit over the second)."""
+    from avis_design import designs, rigs
+    from avis_design.designs import cubic_hexapod as hexd
+
+    rig = rigs.load("cubic-hexapod")
+    ctrl = designs.design(rig, "fxlms", fs_hz=2000.0).controller
+    paths = export.write(ctrl, tmp_path, fs_hz=2000.0, formats=("json", "h"), basename="fx_id")
+    section = json.loads(Path(paths["json"]).read_text())["adaptation"]
+    assert section["n_h"] == 2 and section["aux_std"] > 0 and section["probe_state"] != f"{2:016x}"
+    sc = hexd.fxlms_scenario(rig, fs=2000.0, duration_s=1.0, channels=(0, 1), mass_step=0.2, step_s=0.5)
+    fx = fxlms.FxLMS.from_state_dict(section)
+    ref = np.asarray(sc.reference, float).reshape(len(sc.reference), -1)
+    res = fxlms.simulate(sc.plants[1][1], fx, ref, sc.disturbance, control_on=0)
+    d = tmp_path / "c"
+    d.mkdir()
+    shutil.copy(paths["h"], d / "fx_id.h")
+    (d / "fx_id_ident.h").write_text(fxlms_ident_header(section, "fx_id"))
+    shutil.copy(runtime.header_path(), d / "avis_runtime.h")
+    shutil.copy(runtime.adaptive_header_path(), d / "avis_adaptive.h")
+    (d / "driver.c").write_text(FX_ID_DRIVER)
+    proc = subprocess.run([CC, *CFLAGS, "-o", "driver", "driver.c", "-lm"], cwd=d, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    flags = np.ones(len(ref))
+    Fc, Wc, Vc, Hc, div, state = _run_fx_c(d / "driver", ref, res.e, flags,
+                                          [fx.n_act, fx.W.size, fx.V.size, fx.H.size + 1])
+    F, W, V, H, rt = _run_fx_py(paths["json"], ref, res.e, flags)
+    assert div == -1 and state == rt.probe_state == fx.probe.state
+    assert rel(F, res.a) <= 1e-12  # the runtime replays the simulation
+    F1, W1, V1, H1, _ = _run_fx_py(paths["json"], ref, res.e, flags, perturb=1e-16)
+    for c_, p_, p1 in ((Fc, F, F1), (Wc, W, W1), (Vc, V, V1), (Hc, H, H1)):
+        assert rel(c_[:100], p_[:100]) <= 1e-12
+        ulp, dev = rel(p1, p_), rel(c_, p_)
+        assert dev <= max(3 * ulp, 1e-12) and dev <= 1e-10, (dev, ulp)
+    assert rel(V[-1], np.ravel(section["V"])) > 1e-4 and rel(W[-1], np.ravel(section["W"])) > 1e-4  # both adapted

@@ -47,13 +47,20 @@ or stops adapting and flags the result (``"stop"``) when the error power (expone
 average) exceeds ``divergence_factor`` times its uncontrolled level (the first
 ``baseline_samples``) or any weight is not finite -- never NaNs in the output.
 
-Persistence: :meth:`FxLMS.state_dict` / :meth:`FxLMS.from_state_dict` (JSON-able weights and
-settings, no tap histories; the runtime restores a filter from the controller file's
-``adaptation`` entry); ``command(u, probe=False)`` is the frozen FIR output (no aux noise),
-for running a restored filter without identification.
+Probe noise: xi_m(k) = z_m(k) aux_std with z from :class:`~avis_design.adaptive.probe_noise.ProbeNoise`
+(SplitMix64 integers, an Irwin-Hall sum of four uniforms scaled to unit variance; specified in
+that module and reproduced bit for bit by ``avis_fxlms_step`` in
+``avis_design/runtime/avis_adaptive.h``), seeded from ``seed`` (an int in [0, 2**64), or None
+for OS entropy).  The C runtime therefore runs the identifying FxLMS on the same probe.
 
-Library use: numpy for the arrays and the RNG, scipy.signal.cont2discrete for the ZOH
-discretisation; the filters, the update laws, the simulation loop and the lock-in are our code.
+Persistence: :meth:`FxLMS.state_dict` / :meth:`FxLMS.from_state_dict` (JSON-able weights,
+settings and the probe generator's position, no tap histories; the runtime restores a filter
+from the controller file's ``adaptation`` entry and continues the probe sequence);
+``command(u, probe=False)`` is the frozen FIR output (no aux noise), for running a restored
+filter without identification.
+
+Library use: numpy for the arrays, scipy.signal.cont2discrete for the ZOH discretisation; the
+probe generator, the filters, the update laws, the simulation loop and the lock-in are our code.
 
 Timing: every quantity of one sample is one numpy matrix operation over all channels
 and taps (no Python loop over taps or channels); the loop over samples is inherent
@@ -67,6 +74,8 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
+
+from avis_design.adaptive.probe_noise import ProbeNoise, state_from_hex, state_to_hex
 
 
 class DivergenceError(RuntimeError):
@@ -108,7 +117,10 @@ class FxLMS:
             raise ValueError("FxLMS: step sizes and aux_std must be >= 0")
         if not 0 <= self.leak < 1:
             raise ValueError(f"FxLMS: leak must be in [0, 1), got {self.leak}")
-        self.rng = np.random.default_rng(self.seed)
+        try:  # the probe: a generator the C runtime reproduces bit for bit (probe_noise.py)
+            self.probe = ProbeNoise(self.n_act, self.seed)
+        except ValueError as exc:
+            raise ValueError(f"FxLMS: {exc}") from None
         self.W = np.zeros((self.n_act, self.n_ref, self.n_w))
         self.V = np.zeros((self.n_err, self.n_act, self.n_v))
         self._nu = max(self.n_w, self.n_v)
@@ -118,8 +130,6 @@ class FxLMS:
         self._g_power = 0.0
         self._W2 = self.W.reshape(self.n_act, -1)  # views: one matrix product per sample
         self._V2 = self.V.reshape(self.n_err, -1)
-        self._noise_block = np.zeros((0, self.n_act))
-        self._noise_i = 0
         self.H = np.zeros((self.n_err, self.n_ref, max(self.n_h, 0)))
         if self.n_h > self._nu:
             raise ValueError(f"FxLMS: n_h ({self.n_h}) must not exceed max(n_w, n_v) = {self._nu}")
@@ -128,17 +138,14 @@ class FxLMS:
 
     # -- one sample ------------------------------------------------------------------------
     def _noise(self) -> np.ndarray:
-        if self._noise_i >= self._noise_block.shape[0]:
-            self._noise_block = self.rng.standard_normal((4096, self.n_act)) * self.aux_std
-            self._noise_i = 0
-        self._noise_i += 1
-        return self._noise_block[self._noise_i - 1]
+        # xi = z * aux_std, z unit variance: the same product, in the same order, as avis_fxlms_step
+        return self.probe.next() * self.aux_std
 
     def command(self, u: np.ndarray, probe: bool = True) -> np.ndarray:
         """Push the reference sample u(k) (n_ref,) and return the actuator command f(k) + xi(k).
 
-        ``probe=False``: no aux noise this sample (xi(k) = 0 enters the history, the RNG does not
-        advance), i.e. exactly the frozen FIR output W^T U(k) -- for running without identification.
+        ``probe=False``: no aux noise this sample (xi(k) = 0 enters the history, the probe generator
+        does not advance), i.e. exactly the frozen FIR output W^T U(k) -- for running without identification.
         """
         uh = self.u_hist
         uh[:, 1:] = uh[:, :-1]
@@ -199,10 +206,11 @@ class FxLMS:
         mu_h, eps`` (float), ``normalized, remove_aux`` (bool), ``seed`` (int or None),
         ``W`` (n_act x n_ref x n_w nested lists; N per reference unit), ``V``
         (n_err x n_act x n_v; error unit per N), ``H`` (n_err x n_ref x n_h; empty
-        innermost lists when n_h = 0), ``adapting``, ``identifying`` (bool).
-        Not stored: the tap histories (u, xi, filtered reference, its power) and the RNG
-        position -- :meth:`from_state_dict` gives a filter with zero histories whose aux
-        noise restarts from ``seed``.  Floats go through ``tolist`` (exact in JSON).
+        innermost lists when n_h = 0), ``adapting``, ``identifying`` (bool), ``probe_state``
+        (the probe generator's position, 16 hex digits: a 64-bit integer is not JSON-safe
+        for every reader).  Not stored: the tap histories (u, xi, filtered reference, its
+        power) -- :meth:`from_state_dict` gives a filter with zero histories whose probe
+        continues where this one stands.  Floats go through ``tolist`` (exact in JSON).
         """
         d = {k: int(getattr(self, k)) for k in self._INT_FIELDS}
         d.update({k: float(getattr(self, k)) for k in self._FLOAT_FIELDS})
@@ -210,12 +218,15 @@ class FxLMS:
         d["seed"] = None if self.seed is None else int(self.seed)
         d["W"], d["V"], d["H"] = self.W.tolist(), self.V.tolist(), self.H.tolist()
         d["adapting"], d["identifying"] = bool(self.adapting), bool(self.identifying)
+        d["probe_state"] = state_to_hex(self.probe.state)
         return d
 
     @classmethod
     def from_state_dict(cls, d: dict, *, strict: bool = False) -> "FxLMS":
         """Rebuild a filter from :meth:`state_dict` (weights set, histories zero).
 
+        ``probe_state`` (optional: files written before it existed restart the probe from
+        ``seed``) sets the probe generator's position, so the probe sequence continues.
         Raises ``ValueError`` naming the key on a missing key, a wrong type or a weight array
         of the wrong shape / with non-finite entries.  Extra keys (e.g. the controller file's
         ``kind``, ``fs_hz``, signal names) are ignored unless ``strict``; a ``kind`` other than
@@ -229,8 +240,8 @@ class FxLMS:
             raise ValueError(f"FxLMS state: missing key(s) {missing}")
         if "kind" in d and d["kind"] != "fxlms":
             raise ValueError(f"FxLMS state: key 'kind' is {d['kind']!r}, expected 'fxlms'")
-        if strict and set(d) - known:
-            raise ValueError(f"FxLMS state: unknown key(s) {sorted(set(d) - known)}")
+        if strict and set(d) - known - {"probe_state"}:
+            raise ValueError(f"FxLMS state: unknown key(s) {sorted(set(d) - known - {'probe_state'})}")
         kw = {}
         for k in cls._INT_FIELDS:
             v = d[k]
@@ -248,11 +259,20 @@ class FxLMS:
         seed = d["seed"]
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
             raise ValueError(f"FxLMS state: key 'seed' must be an int or None, got {seed!r}")
+        probe_state = None
+        if "probe_state" in d:
+            try:
+                probe_state = state_from_hex(d["probe_state"])
+            except ValueError:
+                raise ValueError(f"FxLMS state: key 'probe_state' must be 16 hex digits, "
+                                 f"got {d['probe_state']!r}") from None
         try:
             fx = cls(**kw, normalized=bool(d["normalized"]), remove_aux=bool(d["remove_aux"]),
                      seed=None if seed is None else int(seed))
         except ValueError as exc:
             raise ValueError(f"FxLMS state: {exc}") from None
+        if probe_state is not None:
+            fx.probe = ProbeNoise(fx.n_act, state=probe_state)
         for k, arr in (("W", fx.W), ("V", fx.V), ("H", fx.H)):
             try:
                 a = np.asarray(d[k], dtype=float)

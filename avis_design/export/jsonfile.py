@@ -548,6 +548,14 @@ def _validate_fxlms(v: _Validator, d: dict, nu: int, ny: int) -> None:
         v.fail(f"{w}.seed", "required field is missing")
     if d["seed"] is not None and (isinstance(d["seed"], bool) or not isinstance(d["seed"], int)):
         v.fail(f"{w}.seed", f"must be an integer or null, got {type(d['seed']).__name__}")
+    if d["seed"] is not None and not 0 <= d["seed"] < 2**64:
+        v.fail(f"{w}.seed", f"must be in [0, 2**64) (the probe generator's seed), got {d['seed']}")
+    if n["n_h"] > max(n["n_w"], n["n_v"]):
+        v.fail(f"{w}.n_h", f"must not exceed max(n_w, n_v) = {max(n['n_w'], n['n_v'])}, got {n['n_h']}")
+    if "probe_state" in d:  # optional (older files restart the probe from seed): SplitMix64 position
+        ps = d["probe_state"]
+        if not isinstance(ps, str) or len(ps) != 16 or any(ch not in "0123456789abcdefABCDEF" for ch in ps):
+            v.fail(f"{w}.probe_state", f"must be 16 hex digits (the probe generator's position), got {ps!r}")
     v.tensor(v.get(d, "W", w, list, "a list"), f"{w}.W", (n["n_act"], n["n_ref"], n["n_w"]))
     v.tensor(v.get(d, "V", w, list, "a list"), f"{w}.V", (n["n_err"], n["n_act"], n["n_v"]))
     H = v.get(d, "H", w, list, "a list")

@@ -32,10 +32,14 @@ FeAF (:class:`FeAFRuntime`, own code, numpy only).  Per sample k, exactly as
 Divergence bound: sum_g |W_g - W_g(0)|_F > divergence_factor (sum_g |W_g(0)|_F + 1), scaled units.
 
 FxLMS (:class:`FxLMSRuntime`): wraps :meth:`avis_design.adaptive.fxlms.FxLMS.from_state_dict`
-(numpy); ``step(u, e)`` = ``command(u)`` + ``update(e)``, the aux probe noise restarts from the
-stored seed; ``step(u)`` without an error sample is the frozen FIR (no probe noise, no
-update), so replaying the file without sensors gives the exported filter exactly.
-Divergence: non-finite weights or error.
+(numpy); ``step(u, e)`` = ``command(u)`` + ``update(e)``: the controller W adapts and, with
+``aux_std > 0``, the secondary-path model V (and the tone filter H, ``n_h`` taps) is identified
+on line from the probe noise of :mod:`avis_design.adaptive.probe_noise`, which continues from
+the file's ``probe_state`` (files without it: from ``seed``) -- the sequence ``avis_fxlms_step``
+(``avis_fxlms_init_ident``) of ``avis_adaptive.h`` draws too.  ``step(u)`` without an error
+sample is the frozen FIR (no probe noise, the generator does not advance, no update), so
+replaying the file without sensors gives the exported filter exactly.
+Divergence: non-finite error or weights (W, V or H): the sample's update is undone (all three).
 """
 
 from __future__ import annotations
@@ -45,8 +49,9 @@ import warnings
 import numpy as np
 
 from avis_design.adaptive.gain_laws import GainLaw
+from avis_design.export.formats import fxlms_ident_header  # the C tables live with the exporter
 
-__all__ = ["AdaptationDiverged", "FeAFRuntime", "FxLMSRuntime", "make"]
+__all__ = ["AdaptationDiverged", "FeAFRuntime", "FxLMSRuntime", "fxlms_ident_header", "make"]
 
 
 class AdaptationDiverged(RuntimeError):
@@ -284,7 +289,12 @@ class FxLMSRuntime(_AdaptiveRuntime):
 
     @property
     def weights(self) -> dict[str, np.ndarray]:
-        return {"W": self.filter.W.copy(), "V": self.filter.V.copy()}
+        return {"W": self.filter.W.copy(), "V": self.filter.V.copy(), "H": self.filter.H.copy()}
+
+    @property
+    def probe_state(self) -> int:
+        """Position of the probe generator (the next unused value), as ``avis_fxlms_t.probe`` in C."""
+        return self.filter.probe.state
 
     def step(self, u, e=None) -> np.ndarray:
         u = np.asarray(u, dtype=np.float64).reshape(-1)
@@ -295,12 +305,14 @@ class FxLMSRuntime(_AdaptiveRuntime):
             e = np.asarray(e, dtype=np.float64).reshape(-1)
             if e.shape != (self.nerrors,):
                 raise ValueError(f"step expects {self.nerrors} error inputs {self.error_names}, got shape {e.shape}")
-            W, V = self.filter.W.copy(), self.filter.V.copy()
-            eps = self.filter.update(e)
+            W, V, H = self.filter.W.copy(), self.filter.V.copy(), self.filter.H.copy()
+            with np.errstate(invalid="ignore", over="ignore"):  # a non-finite e is caught below
+                eps = self.filter.update(e)
             if self.filter.adapting or self.filter.identifying:
-                if not (self.filter.healthy() and np.isfinite(eps).all()):
+                if not (self.filter.healthy() and np.isfinite(self.filter.H).all() and np.isfinite(eps).all()):
                     self.filter.W[...] = W  # in place: the filter's matrix views stay valid
                     self.filter.V[...] = V
+                    self.filter.H[...] = H
                     self.adapting = False
                     self.diverged_at = self.k
                     msg = (f"{self.file.path.name}: FxLMS diverged at sample {self.k}: non-finite weights or error; "

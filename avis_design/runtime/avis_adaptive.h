@@ -1,7 +1,8 @@
 /*
  * avis_adaptive.h -- header-only C99 on-line adaptation for avis_design controller files:
  * FeAF of seed 000 eqs. 22-28 with the NLMS gain law (avis_feaf_*), and FxLMS of seed 004
- * with a fixed secondary-path model (avis_fxlms_*, at the end).  Double precision only.
+ * with on-line secondary-path identification from a probe noise, or with a fixed model
+ * (avis_fxlms_*, avis_probe_unit / avis_splitmix64 at the end).  Double precision only.
  *
  * Runs the `adaptation` section of a controller file, as rendered into the generated header
  * <PREFIX>.h (macros and tables <PREFIX>_AD_*, see docs/controller_file.md), with the same
@@ -35,12 +36,13 @@
 #define AVIS_ADAPTIVE_H
 
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
 
 #include "avis_runtime.h"
 
 #define AVIS_ADAPTIVE_VERSION_MAJOR 1
-#define AVIS_ADAPTIVE_VERSION_MINOR 0
+#define AVIS_ADAPTIVE_VERSION_MINOR 1
 #define AVIS_DIVERGED 1
 #define AVIS_FEAF_MAX_LOOPS 8
 
@@ -262,31 +264,99 @@ static inline void avis_feaf_weights(const avis_feaf_t *s, int g, double *out)
 }
 
 /* ------------------------------------------------------------------------------------------
- * FxLMS (seed 004) with a fixed secondary-path model V: no probe noise, no V identification
- * (the Python FxLMS with aux_std = 0, n_h = 0).  Same arithmetic as FxLMS.command + update:
+ * Probe noise of the FxLMS secondary-path identification (avis_design/adaptive/probe_noise.py
+ * specifies it; both produce the same integers and the same doubles):
+ *   SplitMix64: state += 0x9E3779B97F4A7C15; z = state; z = (z ^ z >> 30) * 0xBF58476D1CE4E5B9;
+ *               z = (z ^ z >> 27) * 0x94D049BB133111EB; output z ^ z >> 31      (mod 2^64)
+ *   unit value: c_j = ((x_j >> 12) + 0.5) 2^-52 - 0.5 from four outputs (exact), then
+ *               z = (((c_0 + c_1) + c_2) + c_3) * sqrt(3): mean 0, variance 1 (Irwin-Hall n = 4).
+ * Only IEEE adds and multiplies: identical to numpy as long as the compiler does not contract
+ * them into FMAs (-std=c99 keeps -ffp-contract=off; do not build this with -ffp-contract=fast).
+ * A user seed s is the initial state (probe_noise.seed_state); the controller file stores the
+ * position reached (probe_state), which is what avis_fxlms_ident_config_t.probe_state takes.
+ * ------------------------------------------------------------------------------------------ */
+static inline uint64_t avis_splitmix64_mix(uint64_t z)
+{
+    z = (z ^ (z >> 30)) * UINT64_C(0xBF58476D1CE4E5B9);
+    z = (z ^ (z >> 27)) * UINT64_C(0x94D049BB133111EB);
+    return z ^ (z >> 31);
+}
+
+static inline uint64_t avis_splitmix64(uint64_t *state)
+{
+    *state += UINT64_C(0x9E3779B97F4A7C15);
+    return avis_splitmix64_mix(*state);
+}
+
+static inline double avis_probe_unit(uint64_t *state)
+{
+    /* separate statements: the order of the four draws is fixed (not left to the compiler) */
+    const double c0 = ((double)(avis_splitmix64(state) >> 12) + 0.5) * 0x1p-52 - 0.5;
+    const double c1 = ((double)(avis_splitmix64(state) >> 12) + 0.5) * 0x1p-52 - 0.5;
+    const double c2 = ((double)(avis_splitmix64(state) >> 12) + 0.5) * 0x1p-52 - 0.5;
+    const double c3 = ((double)(avis_splitmix64(state) >> 12) + 0.5) * 0x1p-52 - 0.5;
+    return (((c0 + c1) + c2) + c3) * 1.7320508075688772;
+}
+
+/* ------------------------------------------------------------------------------------------
+ * FxLMS (seed 004 eqs. 4.4, 4.13, 4.17, 4.18) with on-line secondary-path identification
+ * (avis_fxlms_init_ident), or with a fixed model V (avis_fxlms_init: no probe, V not adapted,
+ * the Python FxLMS with aux_std = 0, n_h = 0).  Same arithmetic, in the same order, as
+ * avis_design.adaptive.fxlms.FxLMS.command + update (the Python runtime FxLMSRuntime.step):
  *   f_m       = sum_r sum_j W[m, r, j] u_r(k - j)
- *   g_imr(k)  = sum_j V[i, m, j] u_r(k - j),  pushed into the filtered-reference history
+ *   xi_m(k)   = avis_probe_unit(&probe) * aux_std  (m = 0..n_act-1; only with e, aux_std > 0)
+ *   command   = f_m + xi_m                                    (returned in f)
+ * with the error sample e(k):
+ *   eps_i     = e_i - sum_m sum_j V[i, m, j] xi_m(k - j)         (modelling error)
+ *   g_imr(k)  = sum_j V[i, m, j] u_r(k - j) (V before this sample's update), into its history
  *   P        += |g(k)|^2 - |g(k - n_w)|^2   (running power of the history)
- *   W[m,r,j]  = (1 - leak) W[m,r,j] - 2 mu (sum_i e_i g_imr(k - j)),
- *               mu = mu_w / (max(P, 0) + eps) if normalized, else mu_w
- * Divergence (non-finite new weight): update discarded, adaptation stops, AVIS_DIVERGED.
- * Work: avis_fxlms_work_size(&cfg) doubles, caller-owned.
+ *   if identifying (aux_std > 0, mu_v > 0):
+ *     n_h > 0: epsv_i = eps_i - sum_r sum_{j<n_h} H[i, r, j] u_r(k - j),
+ *              H += 2 mu_h' (epsv_i u_r(k - j)),  mu_h' = mu_h / (|u_h|^2 + eps) if normalized
+ *     else epsv = eps
+ *     V[i,m,j] += 2 mu_v' (epsv_i xi_m(k - j)),  mu_v' = mu_v / (n_act n_v aux_std^2) if normalized
+ *   if adapting: W[m,r,j] = (1 - leak) W[m,r,j] - 2 mu' (sum_i err_i g_imr(k - j)),
+ *     err = eps (remove_aux) or e,  mu' = mu_w / (max(P, 0) + eps) if normalized, else mu_w
+ * Divergence (adapting or identifying, and a non-finite eps or a non-finite new weight of H, V
+ * or W): the whole update is discarded (every new weight is checked before any is written),
+ * adaptation and identification stop, diverged_at = k, AVIS_DIVERGED.
+ * Work: avis_fxlms_work_size(&cfg) (fixed V) or avis_fxlms_ident_work_size(&cfg, &id) doubles,
+ * caller-owned.  Without e (NULL): the frozen FIR output, no probe, the generator does not move.
+ * Tables: the exported header <P>.h gives avis_fxlms_config_t (<P>_AD_CONFIG); the
+ * identification part (<P>_IDENT_CONFIG, <P>_IDENT_WORK) comes from
+ * avis_design.runtime.adaptive.fxlms_ident_header(section, prefix).
+ * Usage:  avis_fxlms_config_t cfg = P_AD_CONFIG;  avis_fxlms_ident_config_t id = P_IDENT_CONFIG;
+ *         static double work[P_IDENT_WORK];  avis_fxlms_init_ident(&s, &cfg, &id, work);
+ *         each sample: avis_fxlms_step(&s, u, e_or_NULL, f)  -- f is the command incl. the probe.
  * ------------------------------------------------------------------------------------------ */
 typedef struct {
     int n_ref, n_act, n_err, n_w, n_v;
     double mu_w, leak, eps;
     int normalized, adapting;
     const double *W0; /* n_act x n_ref x n_w, row-major */
-    const double *V;  /* n_err x n_act x n_v */
+    const double *V;  /* n_err x n_act x n_v: the model (initial model when identifying) */
 } avis_fxlms_config_t;
+
+typedef struct {              /* the identification part of the controller file's FxLMS section */
+    int n_h;                  /* taps of the tone-removal filter H (0: none) */
+    double mu_v, aux_std, mu_h;
+    int remove_aux, identifying;
+    uint64_t probe_state;     /* generator position: the file's probe_state (16 hex digits) */
+    const double *H0;         /* n_err x n_ref x n_h, row-major (NULL if n_h = 0) */
+} avis_fxlms_ident_config_t;
 
 typedef struct {
     avis_fxlms_config_t c;
-    int nh;                 /* history length max(n_w, n_v) */
-    double *W, *uh, *gh;    /* weights; u history n_ref x nh; g history n_err x n_act x n_ref x n_w */
-    double g_power;
+    avis_fxlms_ident_config_t id;
+    int nh;                   /* history length max(n_w, n_v) */
+    double *W, *uh, *gh;      /* weights; u history n_ref x nh; g history n_err x n_act x n_ref x n_w */
+    double *Vw;               /* identifying: the adapted model (work); NULL with a fixed V */
+    const double *V;          /* the model in use (Vw or c.V) */
+    double *xh, *H, *xi, *eps, *epsv; /* xi history n_act x n_v; H; per-sample scratch (identifying only) */
+    double g_power, step_v;
+    uint64_t probe;
     long k;
-    int adapting;
+    int adapting, identifying;
     long diverged_at;
 } avis_fxlms_t;
 
@@ -294,6 +364,12 @@ static inline long avis_fxlms_work_size(const avis_fxlms_config_t *c)
 {
     const long nh = c->n_w > c->n_v ? c->n_w : c->n_v;
     return (long)c->n_act * c->n_ref * c->n_w + (long)c->n_ref * nh + (long)c->n_err * c->n_act * c->n_ref * c->n_w;
+}
+
+static inline long avis_fxlms_ident_work_size(const avis_fxlms_config_t *c, const avis_fxlms_ident_config_t *id)
+{
+    return avis_fxlms_work_size(c) + (long)c->n_err * c->n_act * c->n_v + (long)c->n_act * c->n_v +
+           (long)c->n_err * c->n_ref * id->n_h + c->n_act + 2L * c->n_err;
 }
 
 static inline void avis_fxlms_reset(avis_fxlms_t *s)
@@ -304,35 +380,97 @@ static inline void avis_fxlms_reset(avis_fxlms_t *s)
     for (i = 0; i < nw; ++i) s->W[i] = c->W0[i];
     for (i = 0; i < (long)c->n_ref * s->nh; ++i) s->uh[i] = 0.0;
     for (i = 0; i < ng; ++i) s->gh[i] = 0.0;
+    if (s->Vw) {
+        for (i = 0; i < (long)c->n_err * c->n_act * c->n_v; ++i) s->Vw[i] = c->V[i];
+        for (i = 0; i < (long)c->n_act * c->n_v; ++i) s->xh[i] = 0.0;
+        for (i = 0; i < (long)c->n_err * c->n_ref * s->id.n_h; ++i) s->H[i] = s->id.H0[i];
+    }
     s->g_power = 0.0;
+    s->probe = s->id.probe_state;
     s->k = 0;
     s->adapting = c->adapting;
+    s->identifying = s->Vw ? s->id.identifying : 0;
     s->diverged_at = -1;
 }
 
-static inline int avis_fxlms_init(avis_fxlms_t *s, const avis_fxlms_config_t *c, double *work)
+/* id = NULL: fixed model V (no probe, no identification), as avis_fxlms_init. */
+static inline int avis_fxlms_init_ident(avis_fxlms_t *s, const avis_fxlms_config_t *c,
+                                        const avis_fxlms_ident_config_t *id, double *work)
 {
     if (!s || !c || !work || !c->W0 || !c->V || c->n_ref < 1 || c->n_act < 1 || c->n_err < 1 || c->n_w < 1 ||
         c->n_v < 1 || !(c->leak >= 0.0 && c->leak < 1.0) || !(c->mu_w >= 0.0))
         return AVIS_EINVAL;
     s->c = *c;
     s->nh = c->n_w > c->n_v ? c->n_w : c->n_v;
+    if (id) {
+        if (id->n_h < 0 || id->n_h > s->nh || (id->n_h > 0 && !id->H0) || !(id->mu_v >= 0.0) ||
+            !(id->aux_std >= 0.0) || !(id->mu_h >= 0.0))
+            return AVIS_EINVAL;
+        s->id = *id;
+    } else {
+        memset(&s->id, 0, sizeof s->id);
+        s->id.remove_aux = 1;
+    }
     s->W = work;
-    s->uh = work + (long)c->n_act * c->n_ref * c->n_w;
+    s->uh = s->W + (long)c->n_act * c->n_ref * c->n_w;
     s->gh = s->uh + (long)c->n_ref * s->nh;
+    s->Vw = s->xh = s->H = s->xi = s->eps = s->epsv = NULL;
+    s->V = c->V;
+    s->step_v = 0.0;
+    if (id) {
+        s->Vw = s->gh + (long)c->n_err * c->n_act * c->n_ref * c->n_w;
+        s->xh = s->Vw + (long)c->n_err * c->n_act * c->n_v;
+        s->H = s->xh + (long)c->n_act * c->n_v;
+        s->xi = s->H + (long)c->n_err * c->n_ref * id->n_h;
+        s->eps = s->xi + c->n_act;
+        s->epsv = s->eps + c->n_err;
+        s->V = s->Vw;
+        if (id->aux_std > 0.0) /* (n_act n_v) aux_std^2, the Python's order of the product */
+            s->step_v = c->normalized ? id->mu_v / ((double)((long)c->n_act * c->n_v) * (id->aux_std * id->aux_std))
+                                      : id->mu_v;
+    }
     avis_fxlms_reset(s);
     return AVIS_OK;
 }
 
-/* One sample: reference u (n_ref) -> command f (n_act); with e (n_err) the W update. */
+static inline int avis_fxlms_init(avis_fxlms_t *s, const avis_fxlms_config_t *c, double *work)
+{
+    return avis_fxlms_init_ident(s, c, NULL, work);
+}
+
+/* W update of FxLMS: pass 0 returns 0 if a new weight would not be finite, pass 1 writes them. */
+static inline int avis_fxlms__w_pass(avis_fxlms_t *s, const double *err, double c2, int commit)
+{
+    const avis_fxlms_config_t *c = &s->c;
+    const int R = c->n_ref, M = c->n_act, K = c->n_err, Nw = c->n_w;
+    const double keep = 1.0 - c->leak;
+    int i, m, r, j;
+    for (m = 0; m < M; ++m)
+        for (r = 0; r < R; ++r)
+            for (j = 0; j < Nw; ++j) {
+                const long w = ((long)m * R + r) * Nw + j;
+                double acc = 0.0, wn;
+                for (i = 0; i < K; ++i) acc += err[i] * s->gh[(((long)i * M + m) * R + r) * Nw + j];
+                wn = (c->leak != 0.0 ? s->W[w] * keep : s->W[w]) - c2 * acc;
+                if (!commit && !isfinite(wn)) return 0;
+                if (commit) s->W[w] = wn;
+            }
+    return 1;
+}
+
+/* One sample: reference u (n_ref) -> command f (n_act, incl. the probe); with e (n_err) the update. */
 static inline int avis_fxlms_step(avis_fxlms_t *s, const double *u, const double *e, double *f)
 {
     const avis_fxlms_config_t *c = &s->c;
-    const int R = c->n_ref, M = c->n_act, K = c->n_err, Nw = c->n_w, Nv = c->n_v, nh = s->nh;
-    int i, m, r, j, pass;
+    const int R = c->n_ref, M = c->n_act, K = c->n_err, Nw = c->n_w, Nv = c->n_v, nh = s->nh, Nh = s->id.n_h;
+    const int MV = M * Nv;
+    const double aux = s->id.aux_std;
+    const double *V = s->V, *eps = e, *epsv;
+    int i, m, r, j, ident, check, finite = 1;
+    double c2h = 0.0, c2v = 2.0 * s->step_v, c2w = 0.0;
     for (r = 0; r < R; ++r) { /* push u(k) */
         double *h = s->uh + (long)r * nh;
-        for (j = nh - 1; j > 0; --j) h[j] = h[j - 1];
+        memmove(h + 1, h, (size_t)(nh - 1) * sizeof *h);
         h[0] = u[r];
     }
     for (m = 0; m < M; ++m) {
@@ -341,42 +479,95 @@ static inline int avis_fxlms_step(avis_fxlms_t *s, const double *u, const double
             for (j = 0; j < Nw; ++j) acc += s->W[((long)m * R + r) * Nw + j] * s->uh[(long)r * nh + j];
         f[m] = acc;
     }
+    if (s->xh) { /* the probe xi(k), channel by channel (the generator's order), into its history */
+        for (m = 0; m < M; ++m) {
+            double *h = s->xh + (long)m * Nv;
+            const double xi = (e && aux > 0.0) ? avis_probe_unit(&s->probe) * aux : 0.0;
+            memmove(h + 1, h, (size_t)(Nv - 1) * sizeof *h);
+            h[0] = xi;
+            f[m] = f[m] + xi;
+        }
+    }
     s->k += 1;
     if (!e) return AVIS_OK;
-    { /* filtered reference with the model V, into its history; running power */
+    if (s->xh && aux > 0.0) { /* modelling error; without a probe eps = e - V 0 = e exactly */
+        for (i = 0; i < K; ++i) {
+            const double *v = V + (long)i * MV;
+            double acc = 0.0;
+            for (j = 0; j < MV; ++j) acc += v[j] * s->xh[j];
+            s->eps[i] = e[i] - acc;
+        }
+        eps = s->eps;
+    }
+    { /* filtered reference with the model before this sample's update; running power */
         double add = 0.0, drop = 0.0;
         for (i = 0; i < K; ++i)
             for (m = 0; m < M; ++m)
                 for (r = 0; r < R; ++r) {
                     double *h = s->gh + (((long)i * M + m) * R + r) * Nw, g = 0.0;
-                    for (j = 0; j < Nv; ++j) g += c->V[((long)i * M + m) * Nv + j] * s->uh[(long)r * nh + j];
+                    const double *v = V + ((long)i * M + m) * Nv, *uh = s->uh + (long)r * nh;
+                    for (j = 0; j < Nv; ++j) g += v[j] * uh[j];
                     drop += h[Nw - 1] * h[Nw - 1];
-                    for (j = Nw - 1; j > 0; --j) h[j] = h[j - 1];
+                    memmove(h + 1, h, (size_t)(Nw - 1) * sizeof *h);
                     h[0] = g;
                     add += g * g;
                 }
         s->g_power += add - drop;
     }
-    if (!s->adapting) return AVIS_OK;
-    {
-        const double step = c->normalized ? c->mu_w / ((s->g_power > 0.0 ? s->g_power : 0.0) + c->eps) : c->mu_w;
-        const double c2 = 2.0 * step, keep = 1.0 - c->leak;
-        for (pass = 0; pass < 2; ++pass) /* pass 0 checks, pass 1 commits */
-            for (m = 0; m < M; ++m)
+    ident = s->identifying && aux > 0.0 && s->id.mu_v > 0.0;
+    check = s->adapting || s->identifying;
+    if (!check) return AVIS_OK;
+    for (i = 0; i < K; ++i)
+        if (!isfinite(eps[i])) finite = 0;
+    epsv = eps;
+    if (ident && finite) { /* every new H and V weight is checked before any is written */
+        if (Nh) {
+            double pw = 0.0;
+            for (r = 0; r < R; ++r)
+                for (j = 0; j < Nh; ++j) pw += s->uh[(long)r * nh + j] * s->uh[(long)r * nh + j];
+            c2h = 2.0 * (c->normalized ? s->id.mu_h / (pw + c->eps) : s->id.mu_h);
+            for (i = 0; i < K; ++i) {
+                const double *hw = s->H + (long)i * R * Nh;
+                double acc = 0.0;
                 for (r = 0; r < R; ++r)
-                    for (j = 0; j < Nw; ++j) {
-                        const long w = ((long)m * R + r) * Nw + j;
-                        double acc = 0.0, wn;
-                        for (i = 0; i < K; ++i) acc += e[i] * s->gh[(((long)i * M + m) * R + r) * Nw + j];
-                        wn = (c->leak != 0.0 ? s->W[w] * keep : s->W[w]) - c2 * acc;
-                        if (pass == 0 && !isfinite(wn)) {
-                            s->adapting = 0;
-                            s->diverged_at = s->k - 1;
-                            return AVIS_DIVERGED;
-                        }
-                        if (pass == 1) s->W[w] = wn;
-                    }
+                    for (j = 0; j < Nh; ++j) acc += hw[r * Nh + j] * s->uh[(long)r * nh + j];
+                s->epsv[i] = eps[i] - acc;
+                for (r = 0; r < R; ++r)
+                    for (j = 0; j < Nh; ++j)
+                        if (!isfinite(hw[r * Nh + j] + c2h * (s->epsv[i] * s->uh[(long)r * nh + j]))) finite = 0;
+            }
+            epsv = s->epsv;
+        }
+        for (i = 0; i < K && finite; ++i) {
+            const double *v = s->Vw + (long)i * MV;
+            for (j = 0; j < MV; ++j)
+                if (!isfinite(v[j] + c2v * (epsv[i] * s->xh[j]))) { finite = 0; break; }
+        }
     }
+    if (s->adapting && finite) {
+        const double step = c->normalized ? c->mu_w / ((s->g_power > 0.0 ? s->g_power : 0.0) + c->eps) : c->mu_w;
+        c2w = 2.0 * step;
+        finite = avis_fxlms__w_pass(s, s->id.remove_aux ? eps : e, c2w, 0);
+    }
+    if (!finite) {
+        s->adapting = 0;
+        s->identifying = 0;
+        s->diverged_at = s->k - 1;
+        return AVIS_DIVERGED;
+    }
+    if (ident) { /* commit H, V (the Python order: H, V, then W) */
+        for (i = 0; i < K && Nh; ++i) {
+            double *hw = s->H + (long)i * R * Nh;
+            for (r = 0; r < R; ++r)
+                for (j = 0; j < Nh; ++j) hw[r * Nh + j] += c2h * (epsv[i] * s->uh[(long)r * nh + j]);
+        }
+        for (i = 0; i < K; ++i) {
+            double *v = s->Vw + (long)i * MV;
+            const double ev = epsv[i];
+            for (j = 0; j < MV; ++j) v[j] += c2v * (ev * s->xh[j]);
+        }
+    }
+    if (s->adapting) avis_fxlms__w_pass(s, s->id.remove_aux ? eps : e, c2w, 1);
     return AVIS_OK;
 }
 
