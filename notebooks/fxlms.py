@@ -55,7 +55,7 @@ rig = rigs.load("cubic-hexapod")
 # Tuning (``fxd.TUNING``, reasons and measurements in the docstring of
 # ``avis_design/designs/cubic_hexapod_fxlms.py``): a two-tap third filter H removes the tone
 # from V's error (the tone otherwise distorts V along the direction it excites); the 6x6 run
-# identifies V longer (4 s) before control and adapts W ten times faster than 2x2 would.
+# identifies V longer (6 s) before control and adapts W three times faster than 2x2 does.
 
 # %%
 runs = {

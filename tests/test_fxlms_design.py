@@ -139,19 +139,20 @@ def test_bad_options(rig, options, match):
         designs.design(rig, "fxlms", **options)
 
 
-def test_six_channel_short_record_reaches_25_db_on_every_channel(rig):
-    """6x6, no mass step, 10 s (control on at 4 s): >= 25 dB at the tone on all six errors in the last second."""
-    run = fxd.adapt(rig, channels=6, duration_s=10.0, mass_step=None)
+def test_six_channel_short_record_reaches_30_db_on_every_channel(rig):
+    """6x6, no mass step, 16 s (control on at 6 s): >= 30 dB at the tone on all six errors in the last second
+    (measured 35.4 dB worst channel; noise seeds 2, 3: 29.5, 25.4)."""
+    run = fxd.adapt(rig, channels=6, duration_s=16.0, mass_step=None)
     f = run.figures
     assert f["channels"] == [0, 1, 2, 3, 4, 5] and f["n_h"] == 2
-    assert min(f["attenuation_per_channel_db"]) > 25, f["attenuation_per_channel_db"]
+    assert min(f["attenuation_per_channel_db"]) > 30, f["attenuation_per_channel_db"]
     # cross-check of the figure by an independent lock-in (plain numpy, on e - e_injection)
     res = run.result
-    k0, k1 = int(9 * FS), int(10 * FS)
+    k0, k1 = int(15 * FS), int(16 * FS)
     ph = np.exp(-2j * np.pi * TONE / FS * np.arange(k0, k1))
     quiet = res.e - res.e_injection
     amp = np.abs(2 * ph @ quiet[k0:k1] / (k1 - k0))
-    amp0 = np.abs(2 * np.exp(-2j * np.pi * TONE / FS * np.arange(int(4 * FS))) @ quiet[: int(4 * FS)] / int(4 * FS))
+    amp0 = np.abs(2 * np.exp(-2j * np.pi * TONE / FS * np.arange(int(6 * FS))) @ quiet[: int(6 * FS)] / int(6 * FS))
     np.testing.assert_allclose(20 * np.log10(amp0 / amp), f["attenuation_per_channel_db"], rtol=1e-9)
     assert not res.diverged
 
@@ -174,7 +175,7 @@ def test_six_channel_design_recovers_after_the_mass_step(rig, tmp_path):
 
 def test_notebook_writes_its_figures(run_notebook, monkeypatch):
     monkeypatch.setenv("AVIS_FXLMS_DURATION_S", "8")
-    monkeypatch.setenv("AVIS_FXLMS_DURATION_6X6_S", "12")
+    monkeypatch.setenv("AVIS_FXLMS_DURATION_6X6_S", "16")
     import matplotlib.image
 
     out = run_notebook("fxlms.py")
@@ -199,10 +200,11 @@ def test_command_without_probe_is_the_frozen_fir(result):
 
 @pytest.mark.slow
 def test_two_channel_tuning_is_robust_over_noise_seeds(rig):
-    """With H (n_h = 2) every channel is >= 30 dB down for other noise seeds; without it seed 4 amplifies the tone."""
-    for seed in (2, 3, 4):
+    """With H (n_h = 2) every channel is >= 30 dB down for noise seeds where the old tuning
+    without H amplifies the tone (seeds 6, 7, 9 with the SplitMix64 probe)."""
+    for seed in (6, 7, 9):
         f = fxd.adapt(rig, channels=(0, 1), seed=seed).figures
         assert min(f["attenuation_per_channel_db"]) > 30, (seed, f["attenuation_per_channel_db"])
         assert min(f["attenuation_after_step_per_channel_db"]) > 35, (seed, f["attenuation_after_step_per_channel_db"])
-    old = fxd.adapt(rig, channels=(0, 1), seed=4, mu_w=0.001, mu_v=0.03, n_h=0).figures  # run_fxlms's tuning
+    old = fxd.adapt(rig, channels=(0, 1), seed=7, mu_w=0.001, mu_v=0.03, n_h=0).figures  # run_fxlms's tuning
     assert old["attenuation_db"] < 0

@@ -37,18 +37,22 @@ secondary path at the tone is worse conditioned (singular values 0.79 x3, 0.28 x
   the tone 1.5-1.7 x |P2| there after 6 s of identification); a two-tap third filter H
   (``n_h=2, mu_h=0.01``; its notch, ~0.3 Hz wide, is far below V's resolution fs/n_v)
   removes it: relative error of V at the tone 0.4, of which 0.27 is the 128-tap
-  truncation.  Without H the 2x2 run depends on the seed: run_fxlms's values
-  (mu_w 0.001, mu_v 0.03, no H) give 34.7 dB with seed 1 but 10-16 dB with seeds 2, 3
-  and an *amplified* tone (-10 dB) with seed 4; with H and mu_w 0.003, mu_v 0.1: every
-  channel >= 33 dB before and >= 43 dB after the step for seeds 1-5;
+  truncation.  Without H the 2x2 run depends on the noise and probe sequences:
+  run_fxlms's values (mu_w 0.001, mu_v 0.03, no H) give 31 dB with seed 1, 2-20 dB with
+  seeds 2-5, 8, 10 and an *amplified* tone (-7 to -13 dB) with seeds 6, 7, 9; with H and
+  mu_w 0.003, mu_v 0.1, over noise seeds 1-30: channel norm 36-53 dB before and 41-57 dB
+  after the step, every channel >= 32 / 37 dB, none diverged;
 * V identifies M/2 times slower in 6x6 than in 2x2 (time constant M n_v / (2 mu_v)
-  samples): control is switched on at 4 s;
+  samples): control is switched on at 6 s.  Switched on at 4 s, W adapted on a V that
+  was not yet good enough for some probe sequences and diverged (noise seeds 2 and 3 of
+  1-6 with the SplitMix64 probe, caught by the divergence check);
 * a larger probe (aux_std 1 N) identifies faster, but its unmodelled part (the truncated
   tail of the lightly damped path) stays in W's error and limits the attenuation to
   10-15 dB even with the exact truncated V; aux_std = 0.1 N (the control force ~0.1 N);
-* 6x6 with that V: mu_w = 0.01 converges in 5-7 s; the step at 15 s (30 s record).
-  Measured: every channel >= 28 dB before and >= 35 dB after the step for seeds 1-6
-  (seed 1: 37 / 44 dB channel norm, worst channel 33 / 40 dB); tests/test_fxlms_design.py.
+* 6x6 with that V: mu_w = 0.01; the step at 15 s (30 s record).  Measured over noise
+  seeds 1-30: channel norm 33-43 dB before and 42-49 dB after the step, worst channel
+  24.5-38 dB before and 33-47 dB after, none diverged (seed 1: 33.5 / 49.3 dB, worst
+  channel 30.6 / 47.0 dB); tests/test_fxlms_design.py.  The seed reports ~30 dB.
 
 Library use: numpy (arrays), python-control (``control.ss`` for the discrete FIR and the
 plant's poles), scipy via :func:`fxlms.discretize`; the tuning, FIR realisation and
@@ -74,7 +78,7 @@ from avis_design.rigs import Rig
 # "small" (1-2 channels), "mimo" (> 2 channels): measured over noise seeds, see the module doc.
 TUNING = {
     "small": dict(n_w=8, n_v=128, mu_w=0.003, mu_v=0.1, aux_std=0.1, n_h=2, mu_h=0.01, control_on_s=1.5),
-    "mimo": dict(n_w=8, n_v=128, mu_w=0.01, mu_v=0.1, aux_std=0.1, n_h=2, mu_h=0.01, control_on_s=4.0),
+    "mimo": dict(n_w=8, n_v=128, mu_w=0.01, mu_v=0.1, aux_std=0.1, n_h=2, mu_h=0.01, control_on_s=6.0),
 }
 DEFAULT_DURATION_S = {"small": 14.0, "mimo": 30.0}  # the mass step is half-way
 REFERENCE = Signal("u_ref", "1", "tone reference: unit-amplitude function-generator signal driving the shaker")

@@ -11,7 +11,9 @@
   masks, signs, step sizes and regressor filters, and the initializer macro
   ``<PREFIX>_AD_CONFIG`` of ``avis_feaf_config_t`` (``avis_adaptive.h``) with the work size
   ``<PREFIX>_AD_WORK``; for ``"fxlms"`` the sizes, step sizes, W, V weights and the
-  ``avis_fxlms_config_t`` initializer ``<PREFIX>_AD_CONFIG`` (fixed-V FxLMS).
+  ``avis_fxlms_config_t`` initializer ``<PREFIX>_AD_CONFIG``, and for a section that
+  identifies on line (aux_std > 0 or n_h > 0) the identification part of
+  :func:`fxlms_ident_header` (``<PREFIX>_AD_IDENT_CONFIG``: H, step sizes, probe position).
 * MATLAB ``.mat`` (v5): ``scipy.io.savemat``.
 * NumPy ``.npz``: ``numpy.savez`` (strings as unicode arrays: loadable without pickle).
   Both carry ``adaptation_kind``, ``adaptation_json`` (the section as canonical JSON) and its
@@ -170,6 +172,52 @@ def _int_array(ctype: str, name: str, values: list) -> str:
     return f"static const {ctype} {name}[{len(values)}] = {{{', '.join(str(int(v)) for v in values)}}};"
 
 
+def fxlms_ident_header(section: dict, prefix: str) -> str:
+    """C tables of an FxLMS section's identification part for ``avis_fxlms_init_ident``.
+
+    The exporter's header carries the fixed-model part (``<P>_AD_CONFIG`` of
+    ``avis_fxlms_config_t``) and, for an identifying section (aux_std > 0 or n_h > 0), these
+    tables under the prefix ``<P>_AD``; on its own this gives
+    ``<P>_IDENT_H0`` (H, n_err x n_ref x n_h), ``<P>_IDENT_WORK`` (doubles of work,
+    ``avis_fxlms_ident_work_size``) and ``<P>_IDENT_CONFIG`` (``avis_fxlms_ident_config_t``:
+    n_h, mu_v, aux_std, mu_h, remove_aux, identifying, the probe position, H0).  Numbers are
+    C99 hex-float literals (exact).  The probe position is ``probe_state``, or for a section
+    without it the ``seed`` (the state a fresh FxLMS starts from); ``ValueError`` naming the
+    key if neither is usable or the section is not an FxLMS one.
+    """
+    from avis_design.adaptive import probe_noise
+
+    if not isinstance(section, dict) or section.get("kind", "fxlms") != "fxlms":
+        raise ValueError("fxlms_ident_header: expected an FxLMS adaptation section (kind 'fxlms')")
+    if not isinstance(prefix, str) or not prefix.replace("_", "a").isalnum() or prefix[:1].isdigit():
+        raise ValueError(f"fxlms_ident_header: prefix must be a C identifier, got {prefix!r}")
+    missing = [k for k in ("n_ref", "n_act", "n_err", "n_w", "n_v", "n_h", "mu_v", "aux_std", "mu_h",
+                           "remove_aux", "identifying", "H") if k not in section]
+    if missing:
+        raise ValueError(f"fxlms_ident_header: section lacks key(s) {missing}")
+    if "probe_state" in section:
+        state = probe_noise.state_from_hex(section["probe_state"])
+    elif section.get("seed") is not None:
+        state = probe_noise.seed_state(section["seed"])
+    else:
+        raise ValueError("fxlms_ident_header: key 'probe_state' missing and 'seed' is null: no probe position")
+    P = prefix.upper()
+    R, M, K, Nw, Nv, Nh = (int(section[k]) for k in ("n_ref", "n_act", "n_err", "n_w", "n_v", "n_h"))
+    H = [float(x) for x in np.ravel(np.asarray(section["H"], dtype=float))]
+    if len(H) != K * R * Nh:
+        raise ValueError(f"fxlms_ident_header: key 'H' holds {len(H)} numbers, expected n_err n_ref n_h = {K * R * Nh}")
+    work = M * R * Nw + R * max(Nw, Nv) + K * M * R * Nw + K * M * Nv + M * Nv + K * R * Nh + M + 2 * K
+    f = lambda x: float(x).hex()  # noqa: E731
+    return "\n".join([
+        "/* FxLMS identification part (avis_fxlms_init_ident of avis_adaptive.h) */",
+        "#include <stdint.h>",
+        f"static const double {P}_IDENT_H0[{max(len(H), 1)}] = {{{', '.join(f(x) for x in H) or '0.0'}}};",
+        f"#define {P}_IDENT_WORK {work}",
+        f"#define {P}_IDENT_CONFIG {{ {Nh}, {f(section['mu_v'])}, {f(section['aux_std'])}, {f(section['mu_h'])}, "
+        f"{int(bool(section['remove_aux']))}, {int(bool(section['identifying']))}, UINT64_C(0x{state:016x}), "
+        f"{P}_IDENT_H0 }}", ""])
+
+
 def _adaptation_header(ad: dict, P: str, nu: int, ny: int) -> list[str]:
     """The ``adaptation`` section as C tables (see the module docstring)."""
     Q = f"{P}_AD"
@@ -190,7 +238,8 @@ def _adaptation_header(ad: dict, P: str, nu: int, ny: int) -> list[str]:
         out.append(f"#define {Q}_NORMALIZED {int(bool(ad['normalized']))}")
         out.append(f"#define {Q}_ADAPTING {int(bool(ad['adapting']))}")
         fixed_v = float(ad["aux_std"]) == 0.0 and int(ad["n_h"]) == 0
-        out.append(f"#define {Q}_C_SUPPORTED {int(fixed_v)} /* avis_fxlms_step: fixed V, no probe noise (aux_std = 0, n_h = 0) */")
+        out.append(f"#define {Q}_C_SUPPORTED 1 /* avis_fxlms_init{'' if fixed_v else ' + avis_fxlms_init_ident'} of avis_adaptive.h */")
+        out.append(f"#define {Q}_IDENTIFYING {int(not fixed_v)} /* probe noise, V (and H) identified on line: {Q}_IDENT_CONFIG */")
         nh = max(int(ad["n_w"]), int(ad["n_v"]))
         work = ad["n_act"] * ad["n_ref"] * ad["n_w"] + ad["n_ref"] * nh + ad["n_err"] * ad["n_act"] * ad["n_ref"] * ad["n_w"]
         out.append(f"#define {Q}_WORK {int(work)} /* doubles of caller-owned work for avis_fxlms_init */")
@@ -199,6 +248,8 @@ def _adaptation_header(ad: dict, P: str, nu: int, ny: int) -> list[str]:
         out.append(_array("double", f"{Q}_V", [float(x) for x in np.ravel(ad["V"])], _dlit))
         out.append(f"#define {Q}_CONFIG {{ {Q}_N_REF, {Q}_N_ACT, {Q}_N_ERR, {Q}_N_W, {Q}_N_V, {Q}_MU_W, {Q}_LEAK, "
                    f"{Q}_EPS, {Q}_NORMALIZED, {Q}_ADAPTING, {Q}_W, {Q}_V }}")
+        if not fixed_v:
+            out += fxlms_ident_header(ad, Q).splitlines()
         return out + [""]
     bf, ef = ad["basis_filter"], ad["error_filter"]
     nb = len(bf["D"])
