@@ -19,7 +19,7 @@
 
 Frequencies in Hz on the plots; the grid spans 0.1x the lowest to 10x the highest
 undamped mode of the rig (800 log points).  Files are written atomically (temporary file
-in the same folder, then ``os.replace``); existing files are refused without
+in the same folder, then ``os.replace``: :mod:`avis_design.atomic`); existing files are refused without
 ``force=True`` before anything is written.
 
 Library use: matplotlib (Agg) draws; python-control evaluates frequency responses;
@@ -28,7 +28,6 @@ Library use: matplotlib (Agg) draws; python-control evaluates frequency response
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import control
@@ -204,13 +203,9 @@ def _poles_figure(plt, d: dict, title: str):
 
 
 def _save_atomic(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        fig.savefig(tmp, format="png", dpi=100)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    from avis_design.atomic import atomic_write
+
+    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=100), force=True, binary=True)
 
 
 def write_design_figures(result, rig, out_dir, *, force: bool = False) -> dict[str, Path]:

@@ -436,7 +436,7 @@ def build_report(rig, controller: str | None = None, out_dir=".", *, fs_hz: floa
            f"<title>{_esc(title)}</title><style>{_STYLE}</style><script>{_SCRIPT}</script></head>\n<body>"
            f"<h1>{_esc(title)}</h1><p>avis_design {_esc(toolkit_version())}, generated "
            f"{time.strftime('%Y-%m-%d %H:%M:%S %Z')}.</p>\n" + "\n".join(sections) + "\n</body></html>\n")
-    from avis_design.export.jsonfile import atomic_write
+    from avis_design.atomic import atomic_write
 
     atomic_write(page, lambda fh: fh.write(doc), force=True)
     return {"html": page, "figures": [out_dir / "figures" / f"{n}.png" for n in figs.names], "exports": exports,

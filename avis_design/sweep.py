@@ -876,7 +876,7 @@ def _read_parts(parts: Path) -> pd.DataFrame | None:
 
 
 def _write_table(table: pd.DataFrame, path: Path) -> None:
-    from avis_design.export.jsonfile import atomic_write
+    from avis_design.atomic import atomic_write
 
     if path.suffix == ".csv":
         atomic_write(path, lambda fh: table.to_csv(fh, index=False), force=True)
@@ -1025,7 +1025,7 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
                 done_ids = set(np.unique(prev["point"].to_numpy(dtype=int)).tolist())
         else:
             parts.mkdir(parents=True, exist_ok=True)
-            from avis_design.export.jsonfile import atomic_write
+            from avis_design.atomic import atomic_write
 
             atomic_write(man_path, lambda fh: fh.write(json.dumps(manifest, indent=1, default=float)), force=True)
 

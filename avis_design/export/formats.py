@@ -20,7 +20,7 @@
   numeric arrays as ``ad_*`` (:func:`adaptation_arrays`).
 
 Every writer is atomic and refuses to overwrite without ``force`` (see
-:func:`avis_design.export.jsonfile.atomic_write`).
+:func:`avis_design.atomic.atomic_write`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from avis_design.export.jsonfile import FORMAT, atomic_write, canonical_json
+from avis_design.atomic import atomic_write
+from avis_design.export.jsonfile import FORMAT, canonical_json
 
 
 def c_identifier(name: str) -> str:

@@ -4,7 +4,7 @@ Version 2 adds the optional ``adaptation`` section (on-line adaptive feedforward
 ``"feaf"`` and ``"fxlms"``, validated by :func:`validate_adaptation`); the writer stamps 2 only
 on files that carry one, so fixed controllers stay version-1 files that older readers load.
 
-Only the standard library (json, hashlib, tempfile, os) and numpy are used here; this module
+Only the standard library (json, hashlib; atomic writes by :mod:`avis_design.atomic`) and numpy are used here; this module
 is also what :mod:`avis_design.runtime` loads files through.
 
 * ``sha256`` is the hex SHA-256 of the UTF-8 bytes of
@@ -21,15 +21,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
 
 import numpy as np
 
 from avis_design.adaptive.gain_laws import LAWS as FEAF_LAWS
+from avis_design.atomic import atomic_write, overwrite_message  # noqa: F401  (re-exported: the export API)
 
 FORMAT = "avis_design.controller"
 FORMAT_VERSION = 2            # newest schema this module writes and reads
@@ -68,51 +66,6 @@ def payload_sha256(document: dict) -> str:
 # --------------------------------------------------------------------------------------
 
 
-def overwrite_message(paths) -> str:
-    names = ", ".join(str(p) for p in paths)
-    return f"refusing to overwrite existing file(s): {names}; pass force=True (--force on the command line) to replace"
-
-
-def atomic_write(path, writer: Callable[[Any], None], *, force: bool = False, binary: bool = False) -> Path:
-    """Create ``path`` atomically with ``writer(fileobj)``.
-
-    Without ``force`` an existing ``path`` raises ``FileExistsError`` (checked race-free by
-    ``os.link``); with ``force`` it is replaced by ``os.replace``.  On any exception the
-    temporary file is removed and ``path`` is left as it was.
-    """
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not force and path.exists():
-        raise FileExistsError(overwrite_message([path]))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8", "newline": "\n"})) as fh:
-            writer(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if force:
-            os.replace(tmp, path)
-        else:
-            try:
-                os.link(tmp, path)
-            except FileExistsError:
-                raise FileExistsError(overwrite_message([path])) from None
-            except OSError:  # file system without hard links: best effort
-                if path.exists():
-                    raise FileExistsError(overwrite_message([path])) from None
-                os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    try:  # make the rename durable
-        dfd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
-    return path
 
 
 def write_document(document: dict, path, *, force: bool = False) -> Path:

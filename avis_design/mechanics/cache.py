@@ -26,7 +26,7 @@ else than a value of the expected type under that key and name, is recomputed an
 Counters: :data:`STATS` (derivations), :data:`VALUE_STATS` (other values).
 
 All of it is our own code on the standard library (``ast``, ``hashlib``, ``pickle``,
-``tempfile``, ``importlib.util``); no numerical library is involved.
+``importlib.util``, and the shared atomic writer :mod:`avis_design.atomic`); no numerical library is involved.
 
 The directory is ``$AVIS_DESIGN_CACHE`` if set, else ``~/.cache/avis_design``; set
 ``AVIS_DESIGN_NO_CACHE=1`` to bypass the cache (derive every time, write nothing).
@@ -48,11 +48,11 @@ import json
 import os
 import pickle
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
 import avis_design
+from avis_design.atomic import atomic_write
 from avis_design.mechanics.model import MechanicalModel
 
 ENV_DIR = "AVIS_DESIGN_CACHE"
@@ -269,24 +269,13 @@ def entry_path(module_name: str, method: str, directory: Path | str | None = Non
 
 # --- read / write -------------------------------------------------------------------------------
 def _atomic_bytes(path: Path, data: bytes) -> bool:
-    """Atomic write: temporary file in the same directory, fsync, rename.  False on failure
+    """Atomic write (:func:`avis_design.atomic.atomic_write`, replacing).  False on failure
     (a cache that cannot be written is only slower, never wrong)."""
-    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        atomic_write(path, lambda fh: fh.write(data), force=True, binary=True)
         return True
     except OSError:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
         return False
 
 
