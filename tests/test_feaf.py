@@ -266,6 +266,7 @@ def test_feaf_design_exports_with_setup_and_adaptation_section(stage_rig, tmp_pa
     assert fig["psd_resolution_hz"] == 1.0 and fig["seed_table1_psd_attenuation"] == [45.0, 1.3e5, 2.4e6, 1.0e4]
     assert np.all(np.array(fig["theta_ddot_psd_attenuation"]) > 1e3)  # 2 s of adaptation: short of converged
     assert 1.0 < fig["theta_ddot_over_output_noise_10_100_hz"] < 100
+    assert 0 < fig["stage_error_noisy_rms_m"] < fig["stage_error_noisy_peak_m"] < 180e-9  # seed Fig. 9 bound
     assert fig["floor_estimate_drift"]["theta0"]["position"] > fig["floor_estimate_drift"]["x0"]["position"] > 0
     assert doc["checks"]["passed"]
     # the on-line set-up is the file's validated adaptation section (format 2), started from

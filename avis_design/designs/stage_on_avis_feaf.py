@@ -70,6 +70,9 @@ def stage_feaf(rig: Rig, *, fs_hz: float = 5000.0, duration_s: float = 8.0, law:
             spectra["active"]["theta_ddot"][band] / spectra["noise_only"]["theta_ddot"][band])),
         "floor_estimate_drift": feaf.weak_integrator_drift(setup),
         "stage_error_rms_m": ev.stage_error_rms_m,
+        # with floor and sensor noise, frozen weights (seed Fig. 9: within +-180 nm on the rig)
+        "stage_error_noisy_rms_m": spectra["active"]["stage_error_rms_m"],
+        "stage_error_noisy_peak_m": spectra["active"]["stage_error_peak_m"],
         "filtered_error_rms_first_s": run.eps_rms["first_s"].tolist(),
         "filtered_error_rms_last_s": run.eps_rms["last_s"].tolist(),
     }
@@ -81,6 +84,7 @@ def stage_feaf(rig: Rig, *, fs_hz: float = 5000.0, duration_s: float = 8.0, law:
     cl = close_loop(plant, [sky, pid])
     summary = {k: v for k, v in figures.items() if k in ("harmonics_hz", "theta_ddot_attenuation", "theta_ddot_psd_attenuation",
                                                     "psd_resolution_hz", "seed_table1_psd_attenuation",
-                                                    "theta_ddot_over_output_noise_10_100_hz", "stage_error_rms_m")}
+                                                    "theta_ddot_over_output_noise_10_100_hz", "stage_error_rms_m",
+                                                    "stage_error_noisy_peak_m")}
     summary["feedforward_poles_hz"] = sorted({float(f) for f in np.round(np.abs(np.linalg.eigvals(ctrl.sys.A)) / (2 * np.pi), 9)})
     return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), summary)
