@@ -322,11 +322,11 @@ static inline double avis_probe_unit(uint64_t *state)
  * adaptation and identification stop, diverged_at = k, AVIS_DIVERGED.
  * Work: avis_fxlms_work_size(&cfg) (fixed V) or avis_fxlms_ident_work_size(&cfg, &id) doubles,
  * caller-owned.  Without e (NULL): the frozen FIR output, no probe, the generator does not move.
- * Tables: the exported header <P>.h gives avis_fxlms_config_t (<P>_AD_CONFIG); the
- * identification part (<P>_IDENT_CONFIG, <P>_IDENT_WORK) comes from
- * avis_design.runtime.adaptive.fxlms_ident_header(section, prefix).
- * Usage:  avis_fxlms_config_t cfg = P_AD_CONFIG;  avis_fxlms_ident_config_t id = P_IDENT_CONFIG;
- *         static double work[P_IDENT_WORK];  avis_fxlms_init_ident(&s, &cfg, &id, work);
+ * Tables: the exported header <P>.h gives avis_fxlms_config_t (<P>_AD_CONFIG) and, for a file
+ * that identifies on line (<P>_AD_IDENTIFYING 1), the identification part <P>_AD_IDENT_CONFIG,
+ * <P>_AD_IDENT_WORK (avis_design.export.formats.fxlms_ident_header).
+ * Usage:  avis_fxlms_config_t cfg = P_AD_CONFIG;  avis_fxlms_ident_config_t id = P_AD_IDENT_CONFIG;
+ *         static double work[P_AD_IDENT_WORK];  avis_fxlms_init_ident(&s, &cfg, &id, work);
  *         each sample: avis_fxlms_step(&s, u, e_or_NULL, f)  -- f is the command incl. the probe.
  * ------------------------------------------------------------------------------------------ */
 typedef struct {
