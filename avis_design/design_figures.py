@@ -16,6 +16,11 @@
   pure feedforward controller (no loop through the plant).
 * ``<rig>_<kind>_poles.png`` -- pole map: open-loop, closed-loop and controller poles in
   the s-plane (symlog axes, 1/s) and as frequency (Hz) vs damping ratio.
+* ``<rig>_<kind>_design.png`` -- only for a design that carries its own frequency-domain
+  result in ``DesignResult.curves["design"]`` (what the generic figures cannot show: the
+  noisy payload PSDs of ``feaf``, seed Fig. 8; the floor transmissibility of ``floor-ff``):
+  ``{"title": str, "panels": [{"f_hz", "ylabel", "title", "series": {label: values},
+  "dashed": [labels]}]}``, drawn log-log, one panel per entry (:func:`design_panels`).
 
 Frequencies in Hz on the plots; the grid spans 0.1x the lowest to 10x the highest
 undamped mode of the rig (800 log points).  Files are written atomically (temporary file
@@ -36,9 +41,9 @@ import numpy as np
 from avis_design.frequency import aligned_input, frequency_curves, loop_response
 from avis_design.margins import disk_margins_loop_at_a_time, loop_at_a_time, rig_loop_transfer
 
-__all__ = ["write_design_figures", "design_curves", "figure_paths"]
+__all__ = ["write_design_figures", "design_curves", "design_panels", "figure_paths"]
 
-NAMES = ("frequency", "loops", "poles")
+NAMES = ("frequency", "loops", "poles", "design")
 
 
 def _grid(model, n: int = 800) -> np.ndarray:
@@ -117,9 +122,10 @@ def design_curves(result, rig, f_hz: np.ndarray | None = None) -> dict:
 
 
 def figure_paths(result, out_dir) -> dict[str, Path]:
-    """Where :func:`write_design_figures` writes (``loops`` also for feedforward designs)."""
+    """Where :func:`write_design_figures` writes (``loops`` also for feedforward designs; ``design``
+    only for a design with ``curves["design"]``)."""
     base = f"{result.rig}_{result.controller.kind}"
-    return {n: Path(out_dir) / f"{base}_{n}.png" for n in NAMES}
+    return {n: Path(out_dir) / f"{base}_{n}.png" for n in NAMES if n != "design" or "design" in result.curves}
 
 
 def _plt():
@@ -202,6 +208,41 @@ def _poles_figure(plt, d: dict, title: str):
     return fig
 
 
+def design_panels(title: str, panels: list[dict]) -> dict:
+    """Validated ``DesignResult.curves["design"]`` (see the module docstring): every panel needs
+    ``f_hz`` and at least one series of the same length, positive frequencies."""
+    if not isinstance(title, str) or not panels:
+        raise ValueError("design panels need a title and at least one panel")
+    out = []
+    for i, pnl in enumerate(panels):
+        f = np.asarray(pnl.get("f_hz", ()), dtype=float)
+        series = {str(k): np.asarray(v, dtype=float) for k, v in dict(pnl.get("series", {})).items()}
+        if f.ndim != 1 or f.size < 2 or np.any(f <= 0) or not series:
+            raise ValueError(f"design panel {i}: needs f_hz (>= 2 positive frequencies) and at least one series")
+        bad = [k for k, v in series.items() if v.shape != f.shape]
+        if bad:
+            raise ValueError(f"design panel {i}: series {bad} do not have the length of f_hz ({f.size})")
+        out.append({"f_hz": f, "series": series, "ylabel": str(pnl.get("ylabel", "")),
+                    "title": str(pnl.get("title", "")), "dashed": [str(x) for x in pnl.get("dashed", ())]})
+    return {"title": title, "panels": out}
+
+
+def _design_figure(plt, spec: dict, title: str):
+    n = len(spec["panels"])
+    fig, axes = plt.subplots(1, n, figsize=(5.5 * n, 4.2), squeeze=False)
+    for ax, pnl in zip(axes[0], spec["panels"]):
+        for label, v in pnl["series"].items():
+            ax.loglog(pnl["f_hz"], np.maximum(v, 1e-300), "--" if label in pnl["dashed"] else "-", lw=1.0, label=label)
+        ax.set_xlabel("frequency [Hz]")
+        ax.set_ylabel(pnl["ylabel"])
+        ax.set_title(pnl["title"], fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{title}: {spec['title']}")
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.13, top=0.86, wspace=0.28)
+    return fig
+
+
 def _save_atomic(fig, path: Path) -> None:
     from avis_design.atomic import atomic_write
 
@@ -230,6 +271,8 @@ def write_design_figures(result, rig, out_dir, *, force: bool = False) -> dict[s
     figs = {"frequency": _frequency_figure(plt, d, title), "poles": _poles_figure(plt, d, title)}
     if d["loops"]:
         figs["loops"] = _loops_figure(plt, d, title)
+    if "design" in result.curves:
+        figs["design"] = _design_figure(plt, result.curves["design"], title)
     written = {}
     try:
         for name, fig in figs.items():

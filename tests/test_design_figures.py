@@ -108,3 +108,26 @@ def test_bad_input(stage_rig, two_path, tmp_path):
     file.write_text("x")
     with pytest.raises(NotADirectoryError, match="not_a_dir"):
         write_design_figures(res, rig, file)
+
+
+def test_design_panels_are_drawn_and_validated(stage_rig, tmp_path):
+    """A design's own curves (DesignResult.curves["design"]) become <rig>_<kind>_design.png."""
+    from avis_design.design_figures import design_panels
+    from matplotlib.image import imread
+
+    model = stage_rig.derive("kane")
+    ff = Controller(control.ss([], [], [], [[2.0]]), "ff", stage_rig.id, (Signal("r_pos", "m"),), (Signal("F_a", "N"),))
+    plant = model.to_statespace(floor=None)
+    f = np.logspace(0, 2, 40)
+    spec = design_panels("two curves", [{"f_hz": f, "ylabel": "|H|", "series": {"a": 1 / f, "b": f}, "dashed": ["b"]}])
+    res = DesignResult(stage_rig.id, ff, pole_summary(plant), pole_summary(plant), curves={"design": spec})
+    paths = write_design_figures(res, stage_rig, tmp_path)
+    assert set(paths) == {"frequency", "poles", "design"} and paths["design"] == figure_paths(res, tmp_path)["design"]
+    img = imread(paths["design"])
+    assert img.shape[1] > 400 and float(img[..., :3].std()) > 0.02
+    with pytest.raises(ValueError, match="panel 0: series \\['b'\\] do not have the length"):
+        design_panels("x", [{"f_hz": f, "series": {"a": f, "b": f[:-1]}}])
+    with pytest.raises(ValueError, match="positive frequencies"):
+        design_panels("x", [{"f_hz": -f, "series": {"a": f}}])
+    with pytest.raises(ValueError, match="at least one panel"):
+        design_panels("x", [])

@@ -253,6 +253,9 @@ def test_feaf_design_exports_with_setup_and_adaptation_section(stage_rig, tmp_pa
 
     assert "feaf" in available("stage-on-avis")
     res = design(stage_rig, "feaf", duration_s=2.0)
+    panels = res.curves["design"]["panels"]  # the Fig. 8 style PSDs for the design figure
+    assert [p["title"] for p in panels] == ["z1_ddot", "theta_ddot"]
+    assert set(panels[1]["series"]) == {"floor", "passive", "active (FeAF converged)", "output noise"}
     assert res.closed_loop.stable
     assert res.controller.output_names == ["F_x", "F_z", "M", "F_a"]
     paths = export.write(res.controller, tmp_path, fs_hz=5000.0)

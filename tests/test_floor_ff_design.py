@@ -74,6 +74,7 @@ def test_cli_exports_a_verified_file(tmp_path):
                                "-o", str(tmp_path)], catch_exceptions=False)
     assert res.exit_code == 0, res.output
     path = tmp_path / "stage-on-avis_floor_ff.json"
+    assert (tmp_path / "stage-on-avis_floor_ff_design.png").stat().st_size > 10_000  # the transmissibility panels
     doc = json.loads(path.read_text())
     assert doc["checks"]["passed"]
     assert doc["metadata"]["figures"]["weak_integrator_hz"] == 0.05

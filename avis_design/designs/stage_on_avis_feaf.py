@@ -22,6 +22,7 @@ import numpy as np
 
 from avis_design.closed_loop import close_loop, pole_summary
 from avis_design.controllers import skyhook
+from avis_design.design_figures import design_panels
 from avis_design.designs.base import DesignResult, register
 from avis_design.designs.stage_on_avis import _stage_plant, stage_pid
 from avis_design.rigs import Rig
@@ -87,4 +88,13 @@ def stage_feaf(rig: Rig, *, fs_hz: float = 5000.0, duration_s: float = 8.0, law:
                                                     "theta_ddot_over_output_noise_10_100_hz", "stage_error_rms_m",
                                                     "stage_error_noisy_peak_m")}
     summary["feedforward_poles_hz"] = sorted({float(f) for f in np.round(np.abs(np.linalg.eigvals(ctrl.sys.A)) / (2 * np.pi), 9)})
-    return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), summary)
+    f = spectra["f_hz"]
+    keep = (f >= 1.0) & (f <= 1000.0)
+    panels = [{"f_hz": f[keep], "title": key, "ylabel": f"PSD [({unit})^2/Hz]", "dashed": ["output noise", "floor"],
+               "series": {"floor": spectra["floor"][floor_key][keep], "passive": spectra["passive"][key][keep],
+                          "active (FeAF converged)": spectra["active"][key][keep],
+                          "output noise": spectra["noise_only"][key][keep]}}
+              for key, floor_key, unit in (("z1_ddot", "z0_ddot", "m/s^2"), ("theta_ddot", "theta0_ddot", "rad/s^2"))]
+    curves = {"design": design_panels("payload acceleration PSD, seed Fig. 8 style "
+                                      f"({spectra['resolution_hz']:g} Hz bins)", panels)}
+    return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), summary, curves)

@@ -26,6 +26,7 @@ from avis_design.closed_loop import close_loop, pole_summary
 from avis_design.controllers import skyhook
 from avis_design.controllers.floor_feedforward import (ActuatorModel, floor_feedforward, floor_transmissibility,
                                                        weak_integrator_drift_rms)
+from avis_design.design_figures import design_panels
 from avis_design.designs.base import DesignResult, register
 from avis_design.designs.stage_on_avis import _stage_plant, stage_pid
 from avis_design.rigs import Rig
@@ -64,4 +65,10 @@ def stage_floor_ff(rig: Rig, *, weak_integrator_hz: float = 0.03, zeta: float = 
     cl = close_loop(plant, [sky, stage_pid(rig).controller])  # the stage runs its PID meanwhile
     summary = {"weak_integrator_hz": weak_integrator_hz, "feedforward_reduction_10_100_hz": reduction,
                "position_drift_from_floor_sensor_noise": drift}
-    return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), summary)
+    f_plot = np.logspace(-0.5, 2.5, 300)
+    Tp = floor_transmissibility(model, f_plot, weak_integrator_hz=weak_integrator_hz, zeta=zeta, actuator=act)
+    panels = [{"f_hz": f_plot, "title": f"{a} -> {b}", "ylabel": "transmissibility |a_payload / a_floor| [-]",
+               "dashed": ["passive"], "series": {case: Tp[case][(a, b)] for case in ("passive", "skyhook", "skyhook+ff")}}
+              for (a, b) in Tp["passive"]]
+    curves = {"design": design_panels(f"floor feedforward, weak integrators at {weak_integrator_hz:g} Hz", panels)}
+    return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), summary, curves)
