@@ -229,7 +229,7 @@ def design_panels(title: str, panels: list[dict]) -> dict:
 
 def _design_figure(plt, spec: dict, title: str):
     n = len(spec["panels"])
-    fig, axes = plt.subplots(1, n, figsize=(5.5 * n, 4.2), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(max(8.0, 5.5 * n), 4.2), squeeze=False)
     for ax, pnl in zip(axes[0], spec["panels"]):
         for label, v in pnl["series"].items():
             ax.loglog(pnl["f_hz"], np.maximum(v, 1e-300), "--" if label in pnl["dashed"] else "-", lw=1.0, label=label)

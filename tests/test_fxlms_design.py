@@ -208,3 +208,15 @@ def test_two_channel_tuning_is_robust_over_noise_seeds(rig):
         assert min(f["attenuation_after_step_per_channel_db"]) > 35, (seed, f["attenuation_after_step_per_channel_db"])
     old = fxd.adapt(rig, channels=(0, 1), seed=7, mu_w=0.001, mu_v=0.03, n_h=0).figures  # run_fxlms's tuning
     assert old["attenuation_db"] < 0
+
+
+def test_design_figure_shows_the_tone_going_away(result):
+    """The design panel (error PSD with control off / converged / after the step) puts the tone
+    peak of the uncontrolled window >= 30 dB above the converged one at 62.4 Hz."""
+    panel = result.curves["design"]["panels"][0]
+    f = panel["f_hz"]
+    k = int(np.argmin(np.abs(f - TONE)))
+    off, on = panel["series"]["control off"], panel["series"]["converged (before the step)"]
+    assert set(panel["series"]) == {"control off", "converged (before the step)", "after the mass step"}
+    assert 10 * np.log10(off[k - 1:k + 2].max() / on[k - 1:k + 2].max()) > 30
+    assert np.all(np.isfinite(panel["series"]["after the mass step"]))

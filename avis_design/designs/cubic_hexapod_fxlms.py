@@ -251,4 +251,33 @@ def hexapod_fxlms(rig: Rig, *, channels=(0, 1), fs_hz: float = 2000.0, duration_
                   "error_names": errs, "error_units": ["m/s^2"] * len(errs), "actuator_names": legs}
     ctrl = Controller(sys, "fxlms", rig.id, (REFERENCE,), outs, dict(figures), adaptation)
     summary = pole_summary(plant)
-    return DesignResult(rig.id, ctrl, summary, summary, dict(figures))
+    return DesignResult(rig.id, ctrl, summary, summary, dict(figures), {"design": error_spectra(run)})
+
+
+def error_spectra(run: FxLMSRun, segment_s: float = 0.5) -> dict:
+    """Design-figure panels: the error PSD (summed over the channels, without the probe's own
+    response) with control off, converged before the mass step and at the end, Welch with
+    ``segment_s`` segments (Hann) over the same 1 s windows the attenuation figures use."""
+    import scipy.signal
+
+    from avis_design.design_figures import design_panels
+
+    f, res, fs = run.figures, run.result, run.figures["fs_hz"]
+    e = res.e_quiet
+    n = e.shape[0]
+    end_pre = (run.scenario.step_sample if run.scenario.step_sample is not None else n) / fs
+    windows = {"control off": (max(0.0, f["control_on_s"] - 1.0), f["control_on_s"]),
+               "converged (before the step)": (end_pre - 1.0, end_pre)}
+    if f.get("mass_step") is not None:
+        windows["after the mass step"] = (n / fs - 1.0, n / fs)
+    series, freq = {}, None
+    for label, (a, b) in windows.items():
+        seg = e[int(round(a * fs)):int(round(b * fs))]
+        freq, S = scipy.signal.welch(seg, fs=fs, nperseg=min(int(segment_s * fs), seg.shape[0]), axis=0)
+        series[label] = S.sum(axis=1)
+    keep = freq > 0
+    return design_panels(f"tone {f['tone_hz']:g} Hz: {f['attenuation_db']:.1f} dB before, "
+                         f"{f.get('attenuation_after_step_db', float('nan')):.1f} dB after the step",
+                         [{"f_hz": freq[keep], "ylabel": "error PSD, sum over channels [(m/s^2)^2/Hz]",
+                           "title": f"channels {[c + 1 for c in f['channels']]}", "dashed": ["control off"],
+                           "series": {k: v[keep] for k, v in series.items()}}])
