@@ -4,7 +4,8 @@ Transmissibility: floor motion -> payload motion (m/m, rad/rad), computed as the
 velocity ratio x1_dot / x0_dot with the floor entering as velocity (the ratio is the
 same as displacement/displacement and stays proper with accelerometer feedback).
 Compliance: actuator force -> payload displacement (m/N).  python-control's
-frequency_response does the evaluation.
+frequency_response does the evaluation (:func:`response`: in the caller's frequency order,
+python-control sorts the grid it is given).
 """
 
 from __future__ import annotations
@@ -33,6 +34,19 @@ def aligned_input(model: MechanicalModel, coordinate: str) -> str:
     return model.inputs[int(np.argmax(score))]
 
 
+def response(sys, w_rad_s) -> np.ndarray:
+    """Complex frequency response, shape (ny, nu, nw), at ``w_rad_s`` (rad/s) **in the order
+    given**: python-control's ``frequency_response`` returns a sorted grid, so an unsorted
+    grid (e.g. printed points followed by a plotting band) would otherwise be silently
+    mislabelled."""
+    w = np.atleast_1d(np.asarray(w_rad_s, dtype=float))
+    order = np.argsort(w, kind="stable")
+    H = np.asarray(control.frequency_response(sys, w[order]).complex).reshape(sys.noutputs, sys.ninputs, -1)
+    out = np.empty_like(H)
+    out[..., order] = H
+    return out
+
+
 def frequency_curves(model: MechanicalModel, f_hz: np.ndarray, controllers: Sequence[Controller] = (),
                      *, pairs: Sequence[tuple[str, str]] = (("x0", "x1"), ("theta0", "theta")),
                      compliance: Sequence[tuple[str, str]] | None = None) -> dict:
@@ -45,9 +59,7 @@ def frequency_curves(model: MechanicalModel, f_hz: np.ndarray, controllers: Sequ
     plant = _plant(model, sensors)
     floor_in = [f"{f}_dot" for f in model.floor_inputs]
     sys = close_loop(plant, list(controllers), exogenous=floor_in) if controllers else plant
-    w = 2 * np.pi * np.asarray(f_hz, dtype=float)
-    resp = control.frequency_response(sys, w)
-    mag = np.abs(resp.complex)
+    mag = np.abs(response(sys, 2 * np.pi * np.asarray(f_hz, dtype=float)))
 
     def idx(labels, name):
         return list(labels).index(name)
@@ -122,5 +134,5 @@ def loop_response(model: MechanicalModel, controllers: Sequence[Controller], f_h
     plant = model.to_statespace(outputs=outs, floor=floor)
     floor_in = list(plant.input_labels)[len(model.inputs):]
     sys = close_loop(plant, list(controllers), exogenous=floor_in) if controllers else plant
-    H = control.frequency_response(sys, 2 * np.pi * np.asarray(f_hz, dtype=float)).complex
-    return np.asarray(H).reshape(sys.noutputs, sys.ninputs, -1), list(sys.input_labels), list(sys.output_labels)
+    H = response(sys, 2 * np.pi * np.asarray(f_hz, dtype=float))
+    return H, list(sys.input_labels), list(sys.output_labels)

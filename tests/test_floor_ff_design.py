@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from avis_design.controllers.floor_feedforward import weak_integrator_drift_rms
+from avis_design.controllers.floor_feedforward import floor_transmissibility, weak_integrator_drift_rms
 from avis_design.designs import design
 
 
@@ -30,12 +30,28 @@ def test_reduction_follows_the_weak_integrator_residual(stage_rig, ff_design):
         assert red / other["feedforward_reduction_10_100_hz"][pair] == pytest.approx(0.1 / 0.03, rel=0.05)
     for ax, d in fig["position_drift_from_floor_sensor_noise"].items():
         assert d / other["position_drift_from_floor_sensor_noise"][ax] == pytest.approx((0.1 / 0.03) ** 1.5, rel=1e-9)
-    # printed transmissibility: skyhook + ff below skyhook alone above the corner, passive peaks at the modes
+    # printed transmissibility: skyhook + ff below skyhook alone above the corner, passive peak at the z mode
     tr = ff_design.controller.figures["transmissibility"]
     f = np.array(ff_design.controller.figures["transmissibility_f_hz"])
     for pair in tr["passive"]:
         assert np.all(np.array(tr["skyhook+ff"][pair])[f >= 5] < 0.1 * np.array(tr["skyhook"][pair])[f >= 5])
-    assert tr["passive"]["theta0->theta"][list(f).index(24.0)] > 1.0
+    assert tr["passive"]["z0->z1"][list(f).index(24.0)] > 10.0  # the vertical suspension mode (24.0 Hz)
+    # the printed points are the transmissibility at those frequencies (python-control sorts the
+    # grid it evaluates; the design asks for points, band and plot grid in one unsorted call)
+    direct = floor_transmissibility(stage_rig.derive("kane"), f, weak_integrator_hz=0.03)
+    for case, by_pair in tr.items():
+        for (a, b), mag in direct[case].items():
+            np.testing.assert_allclose(by_pair[f"{a}->{b}"], mag, rtol=1e-12)
+
+
+def test_transmissibility_keeps_the_callers_frequency_order(stage_kane):
+    f = np.array([24.0, 2.0, 100.0, 5.0, 24.0])
+    shuffled = floor_transmissibility(stage_kane, f, weak_integrator_hz=0.1)
+    order = np.argsort(f, kind="stable")
+    ordered = floor_transmissibility(stage_kane, f[order], weak_integrator_hz=0.1)
+    for case in shuffled:
+        for pair, mag in shuffled[case].items():
+            np.testing.assert_array_equal(mag[order], ordered[case][pair])
 
 
 def test_voltage_outputs_invert_the_actuator_pole(stage_rig):

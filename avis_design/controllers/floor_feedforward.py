@@ -32,6 +32,7 @@ import numpy as np
 from avis_design.closed_loop import close_loop
 from avis_design.controller import Controller, Signal
 from avis_design.controllers.skyhook import skyhook
+from avis_design.frequency import response
 from avis_design.mechanics.model import MechanicalModel
 
 
@@ -214,7 +215,7 @@ def floor_transmissibility(
     w = 2 * np.pi * f_hz
 
     def mags(sys):
-        resp = np.asarray(control.frequency_response(sys, w).complex)
+        resp = response(sys, w)  # in the order of f_hz (python-control sorts its grid)
         ins, outs_ = list(sys.input_labels), list(sys.output_labels)
         return {(a, b): np.abs(resp[outs_.index(f"{b}_ddot"), ins.index(f"floor_{a}_ddot")]) for a, b in pairs}
 

@@ -46,13 +46,14 @@ def stage_floor_ff(rig: Rig, *, weak_integrator_hz: float = 0.03, zeta: float = 
     model, plant = _stage_plant(rig)
     act = None if actuator_pole_hz is None else ActuatorModel(actuator_k_m, actuator_pole_hz)
     ff = floor_feedforward(model, weak_integrator_hz=weak_integrator_hz, actuator=act)
-    f_band = np.logspace(1, 2, 41)
-    f_all = np.concatenate([np.asarray(REPORT_HZ), f_band])
+    # one evaluation for the printed points, the 10-100 Hz band and the plotted curves
+    rep, band, plot = (slice(0, len(REPORT_HZ)), slice(len(REPORT_HZ), len(REPORT_HZ) + 41),
+                       slice(len(REPORT_HZ) + 41, None))
+    f_all = np.concatenate([np.asarray(REPORT_HZ), np.logspace(1, 2, 41), np.logspace(-0.5, 2.5, 300)])
     T = floor_transmissibility(model, f_all, weak_integrator_hz=weak_integrator_hz, zeta=zeta, actuator=act)
-    n_rep = len(REPORT_HZ)
-    trans = {case: {f"{a}->{b}": [float(v) for v in mag[:n_rep]] for (a, b), mag in T[case].items()}
+    trans = {case: {f"{a}->{b}": [float(v) for v in mag[rep]] for (a, b), mag in T[case].items()}
              for case in T}
-    reduction = {f"{a}->{b}": float(np.median(T["skyhook"][(a, b)][n_rep:] / T["skyhook+ff"][(a, b)][n_rep:]))
+    reduction = {f"{a}->{b}": float(np.median(T["skyhook"][(a, b)][band] / T["skyhook+ff"][(a, b)][band]))
                  for (a, b) in T["skyhook"]}
     dens = Noise().floor_accel_density  # the default accelerometers of the FeAF scenario
     drift = dict(zip(model.floor_inputs, weak_integrator_drift_rms(dens, weak_integrator_hz)[1].tolist()))
@@ -65,10 +66,8 @@ def stage_floor_ff(rig: Rig, *, weak_integrator_hz: float = 0.03, zeta: float = 
     cl = close_loop(plant, [sky, stage_pid(rig).controller])  # the stage runs its PID meanwhile
     summary = {"weak_integrator_hz": weak_integrator_hz, "feedforward_reduction_10_100_hz": reduction,
                "position_drift_from_floor_sensor_noise": drift}
-    f_plot = np.logspace(-0.5, 2.5, 300)
-    Tp = floor_transmissibility(model, f_plot, weak_integrator_hz=weak_integrator_hz, zeta=zeta, actuator=act)
-    panels = [{"f_hz": f_plot, "title": f"{a} -> {b}", "ylabel": "transmissibility |a_payload / a_floor| [-]",
-               "dashed": ["passive"], "series": {case: Tp[case][(a, b)] for case in ("passive", "skyhook", "skyhook+ff")}}
-              for (a, b) in Tp["passive"]]
+    panels = [{"f_hz": f_all[plot], "title": f"{a} -> {b}", "ylabel": "transmissibility |a_payload / a_floor| [-]",
+               "dashed": ["passive"], "series": {case: T[case][(a, b)][plot] for case in ("passive", "skyhook", "skyhook+ff")}}
+              for (a, b) in T["passive"]]
     curves = {"design": design_panels(f"floor feedforward, weak integrators at {weak_integrator_hz:g} Hz", panels)}
     return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), summary, curves)
