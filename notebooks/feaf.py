@@ -184,9 +184,7 @@ fig.savefig(OUT / "feaf_psd.png", dpi=110)
 
 # %%
 t1 = feaf.table1(ev, spec)
-band = (f > 10) & (f < 100)
-over = {lab: float(np.median(sp["active"]["theta_ddot"][band] / sp["noise_only"]["theta_ddot"][band]))
-        for lab, sp in (("FeAF", spec), ("least squares", spec_ls))}
+over = {"FeAF": spec["over_output_noise"], "least squares": spec_ls["over_output_noise"]}
 t1 += "\n\nmedian active / output-noise PSD of theta'' over 10-100 Hz: " + ", ".join(f"{k} {v:.3g}" for k, v in over.items())
 print(t1)
 (OUT / "feaf_attenuation.txt").write_text(text + "\n\nseed Table 1 measure\n" + t1 + "\n")
@@ -209,8 +207,7 @@ for wi in (0.1, 0.03, 0.01):
     s_wi = feaf.build_setup(rig, fs_hz=5000.0, weak_integrator_hz=wi)
     r_wi = feaf.adapt(s_wi, duration_s=DURATION, mu=0.02, seed=0, average_s=DURATION / 2)
     sp_wi = feaf.noisy_spectra(s_wi, r_wi.W_converged, r_wi.wa_converged, duration_s=max(4.0, DURATION / 2), seed=7)
-    b_wi = (sp_wi["f_hz"] > 10) & (sp_wi["f_hz"] < 100)
-    ratio = np.median(sp_wi["active"]["theta_ddot"][b_wi] / sp_wi["noise_only"]["theta_ddot"][b_wi])
+    ratio = sp_wi["over_output_noise"]
     d = feaf.weak_integrator_drift(s_wi)
     rows.append(f"  {wi:20g}   {ratio:36.3g}   {d['x0']['position']:16.3g}   {d['theta0']['position']:22.3g}")
 corner_table = "\n".join(rows)

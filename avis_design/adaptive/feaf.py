@@ -871,6 +871,8 @@ def adapt(setup: FeAFSetup, *, duration_s: float = 10.0, law: str = "nlms", mu: 
 # Seed 000 Table 1: "attenuation of the peak height" of the theta_x'' PSD (Fig. 8) at the
 # reference harmonics, passive / active, measured.  A ratio of PSD peaks is a *power* ratio.
 SEED_TABLE1 = {5.0: 45.0, 15.0: 1.3e5, 25.0: 2.4e6, 35.0: 1.0e4}
+HARMONICS_HZ = tuple(SEED_TABLE1)  # the reference fundamental and the odd harmonics Table 1 lists
+BROADBAND_HZ = (10.0, 100.0)       # seed Fig. 8: "almost equal to the output noise after 10 Hz"
 
 @dataclass
 class Evaluation:
@@ -916,7 +918,7 @@ def _periodic_response(cl: control.StateSpace, U: np.ndarray, out_idx: Sequence[
 
 
 def evaluate(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, *, mismatch: Mismatch | None = None,
-             harmonics_hz: Sequence[float] = (5.0, 15.0, 25.0, 35.0), wa_passive: np.ndarray | None = None) -> Evaluation:
+             harmonics_hz: Sequence[float] = HARMONICS_HZ, wa_passive: np.ndarray | None = None) -> Evaluation:
     """Exact steady-state harmonic attenuation of theta'' (seed Table 1), frozen weights.
 
     Passive: AVIS feedback and feedforward off, stage feedforward ``wa_passive`` (default
@@ -951,7 +953,7 @@ def evaluate(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, *, mismatch: Misma
 
 
 def psd_peak_attenuation(f_hz: np.ndarray, S_passive: np.ndarray, S_active: np.ndarray,
-                         harmonics_hz: Sequence[float] = (5.0, 15.0, 25.0, 35.0), half_width_bins: int = 1) -> np.ndarray:
+                         harmonics_hz: Sequence[float] = HARMONICS_HZ, half_width_bins: int = 1) -> np.ndarray:
     """Seed Table 1's measure: passive / active ratio of the PSD *peak heights* at each harmonic.
 
     The peak height is the largest PSD value within ``half_width_bins`` bins of the harmonic
@@ -1068,9 +1070,11 @@ def noisy_spectra(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, *, mismatch: 
     passive vs active (frozen weights), the floor PSD, and the output-noise limit (the
     measurement's response to the sensor noises alone).  Also the harmonic amplitudes of
     the measured theta'' estimated by synchronous averaging over whole periods (with the
-    floor of that estimate), the stage error statistics, and seed Table 1's measure
+    floor of that estimate), the stage error statistics, seed Table 1's measure
     ``psd_attenuation`` (:func:`psd_peak_attenuation` of theta'' at 5/15/25/35 Hz) with its
-    ``resolution_hz`` (Welch, Hann window, ``nperseg`` samples, default 1 s)."""
+    ``resolution_hz`` (Welch, Hann window, ``nperseg`` samples, default 1 s), and seed Fig. 8's
+    ``over_output_noise``: the median of active / output-noise theta'' PSD over
+    :data:`BROADBAND_HZ`."""
     mismatch = Mismatch.seed_test(setup.model) if mismatch is None else mismatch
     noise = Noise() if noise is None else noise
     T, fs, n, t, ref, a0, nse, Psi, Psi_a, _ = _scenario_signals(setup, duration_s, seed, noise)
@@ -1098,7 +1102,7 @@ def noisy_spectra(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, *, mismatch: 
             m = (Y.shape[0] // Np) * Np
             per = Y[:m, 0].reshape(-1, Np)
             spec = np.fft.rfft(per, axis=1) * 2 / Np  # per-period harmonic estimates
-            hk = [int(round(h * 0.2)) for h in (5, 15, 25, 35)]
+            hk = [int(round(h * 0.2)) for h in HARMONICS_HZ]
             mean = spec[:, hk].mean(axis=0)
             floor_est = spec[:, hk].std(axis=0) / np.sqrt(per.shape[0])
             out[label]["harmonics"] = np.abs(mean)
@@ -1110,9 +1114,11 @@ def noisy_spectra(setup: FeAFSetup, W: np.ndarray, wa: np.ndarray, *, mismatch: 
     out["floor"] = {"x0_ddot": Sa[:, 0], "z0_ddot": Sa[:, 1], "theta0_ddot": Sa[:, 2]}
     out["f_hz"] = f
     out["resolution_hz"] = fs / nperseg
-    out["harmonics_hz"] = [5.0, 15.0, 25.0, 35.0]
+    out["harmonics_hz"] = list(HARMONICS_HZ)
     out["psd_attenuation"] = psd_peak_attenuation(f, out["passive"]["theta_ddot"], out["active"]["theta_ddot"],
                                                   out["harmonics_hz"])
+    band = (f > BROADBAND_HZ[0]) & (f < BROADBAND_HZ[1])
+    out["over_output_noise"] = float(np.median(out["active"]["theta_ddot"][band] / out["noise_only"]["theta_ddot"][band]))
     return out
 
 

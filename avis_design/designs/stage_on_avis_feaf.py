@@ -55,7 +55,6 @@ def stage_feaf(rig: Rig, *, fs_hz: float = 5000.0, duration_s: float = 8.0, law:
     ev0 = feaf.evaluate(setup, setup.W0, setup.wa0)
     # seed Table 1's own measure: PSD peak heights of a noisy record with the frozen weights
     spectra = feaf.noisy_spectra(setup, run.W_converged, run.wa_converged, duration_s=spectra_s, seed=seed + 1)
-    band = (spectra["f_hz"] > 10) & (spectra["f_hz"] < 100)  # seed Fig. 8: active ~ output noise after 10 Hz
     figures = {
         "adaptation": {**run.settings, "fs_hz": fs_hz},
         "setup": setup.describe(),
@@ -67,8 +66,7 @@ def stage_feaf(rig: Rig, *, fs_hz: float = 5000.0, duration_s: float = 8.0, law:
         "theta_ddot_psd_attenuation": spectra["psd_attenuation"].tolist(),
         "psd_resolution_hz": spectra["resolution_hz"],
         "seed_table1_psd_attenuation": [feaf.SEED_TABLE1[f] for f in ev.harmonics_hz.tolist()],
-        "theta_ddot_over_output_noise_10_100_hz": float(np.median(
-            spectra["active"]["theta_ddot"][band] / spectra["noise_only"]["theta_ddot"][band])),
+        "theta_ddot_over_output_noise_10_100_hz": spectra["over_output_noise"],
         "floor_estimate_drift": feaf.weak_integrator_drift(setup),
         "stage_error_rms_m": ev.stage_error_rms_m,
         # with floor and sensor noise, frozen weights (seed Fig. 9: within +-180 nm on the rig)
