@@ -203,10 +203,7 @@ def adapt(rig: Rig, *, channels=(0, 1), fs_hz: float = 2000.0, duration_s: float
                          track_hz=TONE_HZ if track_every else None, track_every=int(track_every or 1))
 
     n = sc.reference.shape[0]
-    before = (0.0, control_on_s)
-    end_pre = (sc.step_sample if sc.step_sample is not None else n) / fs
-    pre = (end_pre - 1.0, end_pre)
-    post = (n / fs - 1.0, n / fs)
+    before, pre, post = _windows(sc, n, fs, control_on_s)
     att = res.attenuation_db(TONE_HZ, before, pre)
     a0 = res.tone_amplitude(TONE_HZ, *before)
     figures = {
@@ -227,6 +224,13 @@ def adapt(rig: Rig, *, channels=(0, 1), fs_hz: float = 2000.0, duration_s: float
             20 * np.log10(a0 / res.tone_amplitude(TONE_HZ, *post))).tolist()
         figures["attenuation_after_step_raw_db"] = res.attenuation_db(TONE_HZ, before, post, quiet=False)
     return FxLMSRun(sc, res, figures)
+
+
+def _windows(sc, n: int, fs: float, control_on_s: float) -> tuple[tuple[float, float], ...]:
+    """The measurement windows (s): uncontrolled (all before control), converged (the last
+    second before the mass step, or of the record) and after the step (the last second)."""
+    end_pre = (sc.step_sample if sc.step_sample is not None else n) / fs
+    return (0.0, control_on_s), (end_pre - 1.0, end_pre), (n / fs - 1.0, n / fs)
 
 
 @register("cubic-hexapod", "fxlms")
@@ -264,12 +268,10 @@ def error_spectra(run: FxLMSRun, segment_s: float = 0.5) -> dict:
 
     f, res, fs = run.figures, run.result, run.figures["fs_hz"]
     e = res.e_quiet
-    n = e.shape[0]
-    end_pre = (run.scenario.step_sample if run.scenario.step_sample is not None else n) / fs
-    windows = {"control off": (max(0.0, f["control_on_s"] - 1.0), f["control_on_s"]),
-               "converged (before the step)": (end_pre - 1.0, end_pre)}
+    before, pre, post = _windows(run.scenario, e.shape[0], fs, f["control_on_s"])
+    windows = {"control off": (max(before[0], before[1] - 1.0), before[1]), "converged (before the step)": pre}
     if f.get("mass_step") is not None:
-        windows["after the mass step"] = (n / fs - 1.0, n / fs)
+        windows["after the mass step"] = post
     series, freq = {}, None
     for label, (a, b) in windows.items():
         seg = e[int(round(a * fs)):int(round(b * fs))]
