@@ -71,9 +71,7 @@ def _mix(z: np.ndarray) -> np.ndarray:
 
 def seed_state(seed: int) -> int:
     """Initial state for a user seed 0 <= seed < 2**64: the seed itself (SplitMix64's convention)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) <= MASK64:
-        raise ValueError(f"probe noise: seed must be an integer in [0, 2**64), got {seed!r}")
-    return int(seed)
+    return _check_state(seed, "seed")
 
 
 def splitmix64(state: int, n: int) -> tuple[np.ndarray, int]:
@@ -95,9 +93,9 @@ def unit_from_bits(x: np.ndarray) -> np.ndarray:
     return (((c[..., 0] + c[..., 1]) + c[..., 2]) + c[..., 3]) * SQRT3
 
 
-def _check_state(state) -> int:
+def _check_state(state, what: str = "state") -> int:
     if isinstance(state, bool) or not isinstance(state, (int, np.integer)) or not 0 <= int(state) <= MASK64:
-        raise ValueError(f"probe noise: state must be an integer in [0, 2**64), got {state!r}")
+        raise ValueError(f"probe noise: {what} must be an integer in [0, 2**64), got {state!r}")
     return int(state)
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from avis_design.adaptive.gain_laws import LAWS as FEAF_LAWS
+from avis_design.adaptive.probe_noise import state_from_hex
 from avis_design.atomic import atomic_write, overwrite_message  # noqa: F401  (re-exported: the export API)
 
 FORMAT = "avis_design.controller"
@@ -507,7 +508,9 @@ def _validate_fxlms(v: _Validator, d: dict, nu: int, ny: int) -> None:
         v.fail(f"{w}.n_h", f"must not exceed max(n_w, n_v) = {max(n['n_w'], n['n_v'])}, got {n['n_h']}")
     if "probe_state" in d:  # optional (older files restart the probe from seed): SplitMix64 position
         ps = d["probe_state"]
-        if not isinstance(ps, str) or len(ps) != 16 or any(ch not in "0123456789abcdefABCDEF" for ch in ps):
+        try:
+            state_from_hex(ps)
+        except ValueError:
             v.fail(f"{w}.probe_state", f"must be 16 hex digits (the probe generator's position), got {ps!r}")
     v.tensor(v.get(d, "W", w, list, "a list"), f"{w}.W", (n["n_act"], n["n_ref"], n["n_w"]))
     v.tensor(v.get(d, "V", w, list, "a list"), f"{w}.V", (n["n_err"], n["n_act"], n["n_v"]))
