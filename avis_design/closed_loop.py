@@ -19,6 +19,32 @@ import numpy as np
 from avis_design.controller import Controller
 
 
+def controller_wiring(plant: control.StateSpace, ctrl: Controller) -> list[tuple[str, float]]:
+    """How ``ctrl`` is wired to ``plant`` (the rule of this module, shared with
+    :func:`avis_design.margins.wired_loop_transfer`): per controller input, the plant output
+    it reads and the sign, +1 for an input named like the output, -1 for ``e_<y>`` (the
+    tracking error r_y - y at zero reference).  Checks that every output drives a plant
+    input and the timebases agree (a static controller fits either); ValueError naming
+    the controller and the signal otherwise."""
+    plant_in, plant_out = list(plant.input_labels), list(plant.output_labels)
+    for u in ctrl.output_names:
+        if u not in plant_in:
+            raise ValueError(f"controller '{ctrl.kind}' output '{u}' is not a plant input {plant_in}")
+    wiring = []
+    for name in ctrl.input_names:
+        if name in plant_out:
+            wiring.append((name, 1.0))
+        elif name.startswith("e_") and name[2:] in plant_out:
+            wiring.append((name[2:], -1.0))
+        else:
+            raise ValueError(f"controller '{ctrl.kind}' input '{name}' is neither a plant output nor e_<output> "
+                             f"of {plant_out}")
+    if (ctrl.sys.dt or 0) != (plant.dt or 0) and ctrl.sys.nstates != 0:
+        raise ValueError(f"controller '{ctrl.kind}' has sample time {ctrl.sys.dt}, the plant {plant.dt}: "
+                         "discretise one of them")
+    return wiring
+
+
 def close_loop(plant: control.StateSpace, controllers: Sequence[Controller], *, outputs: Sequence[str] | None = None,
                exogenous: Sequence[str] = ()) -> control.StateSpace:
     """Closed loop with inputs ``ff_<u>`` for every actuator, ``r_<y>`` per tracked output,
@@ -27,29 +53,19 @@ def close_loop(plant: control.StateSpace, controllers: Sequence[Controller], *, 
     dt = plant.dt  # continuous (0) or discrete: every block of the loop shares the plant's timebase
     plant_in = list(plant.input_labels)
     plant_out = list(plant.output_labels)
-    systems, inplist, inputs = [plant], [], []
+    systems, inputs = [plant], []
     actuated: dict[str, list[str]] = {}
     for k, ctrl in enumerate(controllers):
+        wiring = controller_wiring(plant, ctrl)
         renamed_out = [f"{y}__c{k}" for y in ctrl.output_names]
         for y, r in zip(ctrl.output_names, renamed_out):
-            if y not in plant_in:
-                raise ValueError(f"controller '{ctrl.kind}' output '{y}' is not a plant input {plant_in}")
             actuated.setdefault(y, []).append(r)
-        in_names = []
-        for name in ctrl.input_names:
-            if name in plant_out:
-                in_names.append(name)
-            elif name.startswith("e_") and name[2:] in plant_out:
-                y = name[2:]
+        for name, (y, sign) in zip(ctrl.input_names, wiring):
+            if sign < 0:
                 systems.append(control.summing_junction([f"r_{y}", f"-{y}"], name, name=f"err_{y}", dt=dt))
                 inputs.append(f"r_{y}")
-                in_names.append(name)
-            else:
-                raise ValueError(f"controller '{ctrl.kind}' input '{name}' is neither a plant output nor e_<output>")
         sys = ctrl.sys
-        if (sys.dt or 0) != (dt or 0) and not (ctrl.sys.nstates == 0):
-            raise ValueError(f"controller '{ctrl.kind}' has sample time {sys.dt}, the plant {dt}: discretise one of them")
-        systems.append(control.ss(sys.A, sys.B, sys.C, sys.D, dt, inputs=in_names, outputs=renamed_out,
+        systems.append(control.ss(sys.A, sys.B, sys.C, sys.D, dt, inputs=list(ctrl.input_names), outputs=renamed_out,
                                   name=f"c{k}_{ctrl.kind}"))
     for u in plant_in:
         if u in exogenous:

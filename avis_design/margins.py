@@ -431,6 +431,8 @@ def wired_loop_transfer(plant, controllers) -> control.StateSpace:
     """
     from scipy.linalg import block_diag
 
+    from avis_design.closed_loop import controller_wiring
+
     controllers = list(controllers)
     if not controllers:
         raise ValueError("wired_loop_transfer needs at least one controller (no loop to break)")
@@ -439,21 +441,9 @@ def wired_loop_transfer(plant, controllers) -> control.StateSpace:
     dt = plant.dt
     sel, msum, blocks = [], [], []
     for c in controllers:
-        for u in c.output_names:
-            if u not in plant_in:
-                raise ValueError(f"controller '{c.kind}' output '{u}' is not a plant input {plant_in}")
         E = np.zeros((len(c.input_names), len(plant_out)))
-        for r, name in enumerate(c.input_names):
-            if name in plant_out:
-                E[r, plant_out.index(name)] = 1.0
-            elif name.startswith("e_") and name[2:] in plant_out:
-                E[r, plant_out.index(name[2:])] = -1.0  # e_y = r_y - y with r_y = 0
-            else:
-                raise ValueError(f"controller '{c.kind}' input '{name}' is neither a plant output nor e_<output> "
-                                 f"of {plant_out}")
-        if (c.sys.dt or 0) != (dt or 0) and c.sys.nstates != 0:
-            raise ValueError(f"controller '{c.kind}' has sample time {c.sys.dt}, the plant {dt}: "
-                             "discretise one of them")
+        for r, (y, sign) in enumerate(controller_wiring(plant, c)):  # e_y = r_y - y with r_y = 0: sign -1
+            E[r, plant_out.index(y)] = sign
         M = np.zeros((len(acts), len(c.output_names)))
         M[[acts.index(u) for u in c.output_names], range(len(c.output_names))] = 1.0
         sel.append(E)
