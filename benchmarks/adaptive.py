@@ -42,7 +42,7 @@ import numpy as np
 from avis_design import export, runtime
 from avis_design.adaptive import fxlms
 from avis_design.controller import Controller, Signal
-from avis_design.runtime.adaptive import FeAFRuntime, fxlms_ident_header
+from avis_design.runtime.adaptive import FeAFRuntime
 
 FS = 5000.0
 RING = 1024
@@ -54,9 +54,6 @@ C_BENCH = r"""
 #include <time.h>
 #include "avis_adaptive.h"
 #include "bench.h"
-#ifdef BENCH_IDENT
-#include "bench_ident.h"
-#endif
 
 static double U[1024][%(nu)s], E[1024][%(ne)s];
 
@@ -72,9 +69,9 @@ int main(int argc, char **argv)
     static double work[BENCH_AD_WORK];
     avis_%(kind)s_config_t cfg = BENCH_AD_CONFIG;
     avis_%(kind)s_t s;
-#ifdef BENCH_IDENT_CONFIG
-    static double work_id[BENCH_IDENT_WORK];
-    avis_fxlms_ident_config_t id = BENCH_IDENT_CONFIG;
+#if defined(BENCH_AD_IDENTIFYING) && BENCH_AD_IDENTIFYING /* the exported header's identification part */
+    static double work_id[BENCH_AD_IDENT_WORK];
+    avis_fxlms_ident_config_t id = BENCH_AD_IDENT_CONFIG;
 #endif
     double y[%(ny)s], best = 1e30, sink = 0.0;
     long rounds = argc > 1 ? atol(argv[1]) : 200, i, k;
@@ -82,7 +79,7 @@ int main(int argc, char **argv)
     for (k = 0; k < 1024; ++k)
         if (fread(U[k], sizeof(double), %(nu)s, stdin) != %(nu)s ||
             fread(E[k], sizeof(double), %(ne)s, stdin) != %(ne)s) return 2;
-#ifdef BENCH_IDENT_CONFIG
+#if defined(BENCH_AD_IDENTIFYING) && BENCH_AD_IDENTIFYING
     (void)work;
     if (avis_fxlms_init_ident(&s, &cfg, &id, work_id) != AVIS_OK) return 3;
 #else
@@ -184,11 +181,11 @@ def python_runtime(path: Path, U: np.ndarray, E: np.ndarray) -> float:
     return rate
 
 
-def c_runtime(header: Path, rounds: int, workdir: Path, U: np.ndarray, E: np.ndarray, kind: str = "feaf",
-              ident_section: dict | None = None) -> float:
+def c_runtime(header: Path, rounds: int, workdir: Path, U: np.ndarray, E: np.ndarray, kind: str = "feaf") -> float:
     """Compile the timing program for ``kind`` against the exported header; C samples/s (NaN without cc).
 
-    ``ident_section``: an FxLMS section run with on-line identification (avis_fxlms_init_ident)."""
+    An FxLMS header of a section that identifies on line (``BENCH_AD_IDENTIFYING``) runs
+    ``avis_fxlms_init_ident`` with the header's ``BENCH_AD_IDENT_CONFIG``."""
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         return float("nan")
@@ -198,11 +195,7 @@ def c_runtime(header: Path, rounds: int, workdir: Path, U: np.ndarray, E: np.nda
     shutil.copy(runtime.adaptive_header_path(), workdir / "avis_adaptive.h")
     (workdir / "bench.c").write_text(C_BENCH % {"kind": kind, **C_SIZES[kind]})
     exe = workdir / "bench"
-    defs = []
-    if ident_section is not None:
-        (workdir / "bench_ident.h").write_text(fxlms_ident_header(ident_section, "bench"))
-        defs = ["-DBENCH_IDENT"]
-    subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Werror", *defs, "-o", str(exe), "bench.c", "-lm"], cwd=workdir,
+    subprocess.run([cc, "-O2", "-std=c99", "-Wall", "-Werror", "-o", str(exe), "bench.c", "-lm"], cwd=workdir,
                    check=True)
     ring = np.ascontiguousarray(np.hstack([U[:RING], E[:RING]]), dtype="<f8").tobytes()
     out = subprocess.run([str(exe), str(rounds)], input=ring, capture_output=True, check=True).stdout.split()
@@ -262,8 +255,7 @@ def bench_fxlms_c(cfg, samples: int, rounds: int, ident: bool = False) -> tuple[
         for k in range(samples):
             rt.step(ring[k % RING, :R], ring[k % RING, R:])
         py = samples / (time.perf_counter() - t0)
-        c = c_runtime(paths["h"], rounds, tmp, ring[:, :R], ring[:, R:], kind="fxlms",
-                      ident_section=rt.section if ident else None)
+        c = c_runtime(paths["h"], rounds, tmp, ring[:, :R], ring[:, R:], kind="fxlms")
     return c, py
 
 
