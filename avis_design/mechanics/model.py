@@ -34,13 +34,25 @@ FLOOR_KINDS = ("displacement", "velocity", "acceleration")
 
 @dataclass(frozen=True)
 class Sensor:
-    """A linear sensor y = Cq q + Cv q' (1 x n sympy rows), e.g. a relative displacement."""
+    """A linear sensor ``y = Cq q + Cv q' + Ca q'' + C0q x0 + C0v x0'`` (sympy rows).
+
+    ``Cq``, ``Cv``, ``Ca`` are 1 x n rows on the coordinates (``Ca``: accelerometers),
+    ``C0q``, ``C0v`` 1 x n_floor rows on the floor motion (sensors relative to the floor);
+    ``None`` means a zero row.
+    """
 
     name: str
     unit: str
     Cq: sp.Matrix
     Cv: sp.Matrix
     description: str = ""
+    Ca: sp.Matrix | None = None
+    C0q: sp.Matrix | None = None
+    C0v: sp.Matrix | None = None
+
+    def rows(self) -> tuple:
+        """The five rows that are not None (for symbol checks)."""
+        return tuple(r for r in (self.Cq, self.Cv, self.Ca, self.C0q, self.C0v) if r is not None)
 
 
 @dataclass(frozen=True)
@@ -55,6 +67,9 @@ class NumericModel:
     D0: np.ndarray
     sensors_q: np.ndarray  # (n_sensors, n)
     sensors_v: np.ndarray
+    sensors_a: np.ndarray | None = None  # (n_sensors, n), None: no accelerometer rows
+    sensors_0q: np.ndarray | None = None  # (n_sensors, n_floor), None: no floor rows
+    sensors_0v: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -121,7 +136,8 @@ class MechanicalModel:
                 raise ValueError(f"model '{self.name}': {key} has shape {getattr(self, key).shape}, expected {shape}")
         free = set().union(*(getattr(self, k).free_symbols for k in shapes))
         for s in self.sensors:
-            free |= s.Cq.free_symbols | s.Cv.free_symbols
+            for row in s.rows():
+                free |= row.free_symbols
         unknown = free - set(self.parameters)
         if unknown:
             raise ValueError(f"model '{self.name}': matrices use symbols not in parameters: {sorted(map(str, unknown))}")
@@ -171,6 +187,11 @@ class MechanicalModel:
             mats = [self.M, self.D, self.K, self.B, self.K0, self.D0]
             if self.sensors:
                 mats += [sp.Matrix.vstack(*[s.Cq for s in self.sensors]), sp.Matrix.vstack(*[s.Cv for s in self.sensors])]
+                n, nf = self.n, len(self.floor_inputs)
+                for attr, width in (("Ca", n), ("C0q", nf), ("C0v", nf)):
+                    if any(getattr(s, attr) is not None for s in self.sensors):
+                        mats.append(sp.Matrix.vstack(*[getattr(s, attr) if getattr(s, attr) is not None
+                                                       else sp.zeros(1, width) for s in self.sensors]))
             self._compiled["f"] = sp.lambdify(self.parameters, mats, modules="numpy", cse=True)
         return self._compiled["f"]
 
@@ -181,11 +202,18 @@ class MechanicalModel:
         fixed = [out[0].reshape(n, n), out[1].reshape(n, n), out[2].reshape(n, n),
                  out[3].reshape(n, len(self.inputs)), out[4].reshape(n, len(self.floor_inputs)),
                  out[5].reshape(n, len(self.floor_inputs))]
+        extra = {}
         if self.sensors:
-            sq, sv = out[6].reshape(len(self.sensors), n), out[7].reshape(len(self.sensors), n)
+            ns, nf = len(self.sensors), len(self.floor_inputs)
+            sq, sv = out[6].reshape(ns, n), out[7].reshape(ns, n)
+            k = 8
+            for attr, key, width in (("Ca", "sensors_a", n), ("C0q", "sensors_0q", nf), ("C0v", "sensors_0v", nf)):
+                if any(getattr(s, attr) is not None for s in self.sensors):
+                    extra[key] = out[k].reshape(ns, width)
+                    k += 1
         else:
             sq = sv = np.zeros((0, n))
-        return NumericModel(*fixed, sq, sv)
+        return NumericModel(*fixed, sq, sv, **extra)
 
     # -- analysis -----------------------------------------------------------------------
     def modes(self, **overrides: float) -> Modes:
@@ -400,6 +428,7 @@ def state_space_from_numeric(
     Dm = np.zeros((len(outputs), nw))
     for row, name in enumerate(outputs):
         cq, cv, ca = np.zeros(n), np.zeros(n), np.zeros(n)
+        c0q, c0v = np.zeros(nf), np.zeros(nf)
         if name in qn:
             cq[qn.index(name)] = 1
         elif name.endswith("_ddot") and name[:-5] in qn:
@@ -409,6 +438,12 @@ def state_space_from_numeric(
         elif name in sensor_names:
             k = sensor_names.index(name)
             cq, cv = num.sensors_q[k], num.sensors_v[k]
+            if num.sensors_a is not None:
+                ca = num.sensors_a[k]
+            if num.sensors_0q is not None:
+                c0q = num.sensors_0q[k]
+            if num.sensors_0v is not None:
+                c0v = num.sensors_0v[k]
         else:
             raise ValueError(f"unknown output '{name}'; available: {_output_names(coordinates, sensor_names)}")
         if np.any(np.abs(ca @ Ra) > 0):
@@ -417,6 +452,17 @@ def state_space_from_numeric(
             )
         C[row] = cq @ Pq + cv @ Pv + ca @ Pa
         Dm[row] = cq @ Qq + cv @ Qv + ca @ Qa
+        if nw_floor and (np.any(c0q != 0) or np.any(c0v != 0)):
+            if floor == "displacement":
+                if np.any(c0v != 0):
+                    raise ValueError(f"output '{name}' reads the floor velocity: use floor='velocity' or 'acceleration'")
+                Dm[row, nF:] += c0q
+            elif floor == "velocity":
+                C[row, 2 * n:2 * n + nf] += c0q
+                Dm[row, nF:] += c0v
+            else:
+                C[row, 2 * n:2 * n + nf] += c0q
+                C[row, 2 * n + nf:] += c0v
     return StateSpaceArrays(A, Bz, C, Dm, state_names, in_names, list(outputs))
 
 

@@ -90,8 +90,25 @@ class Rig:
         """Parameter values in SI, by name."""
         return {name: p.value for name, p in self.parameters.items()}
 
+    @property
+    def declarative(self) -> bool:
+        """True if the rig file describes its mechanics itself (no Python derivation)."""
+        return self.derivation == TOPOLOGY
+
     def derivation_module(self) -> ModuleType:
+        """The derivation: a module with ``PARAMETERS``, ``METHODS``, ``MEASUREMENTS``, or for a
+        declarative rig a :class:`avis_design.mechanics.topology.Derivation` offering the same."""
+        if self.declarative:
+            return _topology_derivation(self)
+        if self.meta.get("derivation_folder"):  # a trusted derivation beside the rig file
+            _add_import_folder(self.meta["derivation_folder"])
         return importlib.import_module(self.derivation)
+
+    @property
+    def measurements(self) -> tuple[str, ...]:
+        """The rig's measured signals (the derivation's ``MEASUREMENTS``; declarative: its sensors)."""
+        module = self.derivation_module()
+        return tuple(getattr(module, "MEASUREMENTS", ()))
 
     def derive(self, method: str = "kane"):
         """Derive the linear :class:`~avis_design.mechanics.MechanicalModel` of this rig.
@@ -104,7 +121,10 @@ class Rig:
         methods = getattr(module, "METHODS")
         if method not in methods:
             raise ValueError(f"rig '{self.id}': unknown derivation method '{method}'; choose from {sorted(methods)}")
-        model = _derive_cached(self.derivation, method)
+        if self.declarative:
+            model = _derive_topology_cached(self, method)
+        else:
+            model = _derive_cached(self.derivation, method)
         return model.with_values(self.values, rig=self.id)
 
 
@@ -130,6 +150,106 @@ class Rig:
 
 
 _MODEL_CACHE: dict[tuple[str, str], Any] = {}
+_TOPOLOGIES: dict[str, Any] = {}
+
+
+def _topology_derivation(rig: "Rig"):
+    """The declarative derivation of ``rig`` (memoised per file text and path)."""
+    from avis_design.mechanics import topology
+
+    memo_key = rig.source_key or f"{rig.path}\0{sorted(rig.meta.get('mechanics', {}).items())!r}"
+    if memo_key not in _TOPOLOGIES:
+        tables = dict(rig.meta.get("mechanics", {}))
+        tables["parameters"] = {n: {"unit": p.unit} for n, p in rig.parameters.items()}
+        topo, specs = topology.read(tables, rig.path, rig.id, list(rig.parameters))
+        _TOPOLOGIES[memo_key] = topology.Derivation(topo, specs)
+    return _TOPOLOGIES[memo_key]
+
+
+def _derive_topology_cached(rig: "Rig", method: str):
+    """A declarative rig's derivation through the in-process memo and the on-disk cache (keyed on
+    the rig file's text and path and the topology module's sources: :func:`_source_key`)."""
+    key = (rig.source_key or str(id(rig)), method)
+    if key not in _MODEL_CACHE:
+        from avis_design.mechanics.model import MechanicalModel
+
+        compute = rig.derivation_module().METHODS[method]
+        if not rig.source_key:
+            _MODEL_CACHE[key] = compute()
+        else:
+            from avis_design.mechanics.cache import cached_value
+
+            _MODEL_CACHE[key] = cached_value("derive", f"{rig.id}.{method}", f"{rig.source_key}\0{method}", compute,
+                                             MechanicalModel)
+    return _MODEL_CACHE[key]
+
+
+#: ``Rig.derivation`` of a rig whose file describes its mechanics (:mod:`avis_design.mechanics.topology`)
+TOPOLOGY = "avis_design.mechanics.topology"
+#: the package whose modules a rig file may name as its derivation without being trusted
+SHIPPED_PACKAGE = "derivations"
+_TOP_LEVEL = ("rig", "parameters", "designs")
+
+
+def _shipped_folder() -> Path:
+    """The ``derivations`` package installed with avis_design (next to the ``avis_design`` package)."""
+    import avis_design
+
+    return Path(avis_design.__file__).resolve().parent.parent / SHIPPED_PACKAGE
+
+
+def _is_shipped(name: str) -> bool:
+    """True if ``name`` is ``derivations.<module>`` and resolves to the file shipped with avis_design
+    (not to a same-named package planted earlier on ``sys.path``).  Imports nothing."""
+    import importlib.util
+    import re
+
+    if not re.fullmatch(r"derivations\.[A-Za-z_][A-Za-z0-9_]{0,63}", name):
+        return False
+    folder = _shipped_folder()
+    if not (folder / f"{name.split('.', 1)[1]}.py").is_file():
+        return False
+    try:
+        spec = importlib.util.find_spec(SHIPPED_PACKAGE)
+    except (ImportError, ValueError):
+        return False
+    return bool(spec and spec.origin and Path(spec.origin).resolve().parent == folder)
+
+
+def _add_import_folder(folder: str) -> None:
+    import sys
+
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+
+
+def _check_derivation(name: str, path: Path, trust: bool) -> str:
+    """The module to import for ``[rig] derivation = name``: a shipped derivation, or (only when the
+    user trusts the rig file's own code) a module beside the rig file; RigError otherwise.
+
+    Trust model: a rig file is data.  It may name the derivations that ship with the package;
+    any other Python runs only if the user says so for this load (``trust_derivation``)."""
+    import re
+
+    if _is_shipped(name):
+        return ""
+    if not trust:
+        raise RigError(
+            f"{path}: field 'rig.derivation' names {name!r}, which is not a derivation shipped with avis_design; "
+            "a rig file's own Python runs only when you trust it (CLI --trust-derivation, "
+            "rigs.load(..., trust_derivation=True)); or describe the mechanics in the file ([[bodies]], "
+            "docs/rig_file.md)")
+    module = name[:-3] if name.endswith(".py") else name
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,63}(\.[A-Za-z_][A-Za-z0-9_]{0,63}){0,4}", module):
+        raise RigError(f"{path}: field 'rig.derivation' must be a module name beside the rig file "
+                       f"('my_rig' or 'my_rig.py'), got {name!r}")
+    folder = Path(path).resolve().parent
+    rel = Path(*module.split("."))
+    if not ((folder / rel).with_suffix(".py").is_file() or (folder / rel / "__init__.py").is_file()):
+        raise RigError(f"{path}: field 'rig.derivation': no module {module!r} beside the rig file (looked for "
+                       f"{(folder / rel).with_suffix('.py')})")
+    _add_import_folder(str(folder))
+    return str(folder)
 
 
 def _derive_cached(module_name: str, method: str):
@@ -153,13 +273,18 @@ def builtin_path(name: str) -> Path:
     return Path(str(resources.files(__name__).joinpath(_DATA, f"{name}.toml")))
 
 
-def load(name_or_path: str | Path) -> Rig:
-    """Load a built-in rig by id (see :func:`names`) or a rig file by path."""
+def load(name_or_path: str | Path, *, trust_derivation: bool = False) -> Rig:
+    """Load a built-in rig by id (see :func:`names`) or a rig file by path.
+
+    ``trust_derivation``: allow a rig file's ``[rig] derivation`` to name a Python module beside
+    the file (its code runs).  Without it only the derivations shipped with the package, or the
+    file's own declarative mechanics, are used (:func:`_check_derivation`).
+    """
     candidate = Path(name_or_path)
     if candidate.suffix == ".toml" or candidate.exists():
         if not candidate.is_file():
             raise RigError(f"{candidate}: no such rig file")
-        return _load_cached(candidate.read_text(encoding="utf-8"), candidate)
+        return _load_cached(candidate.read_text(encoding="utf-8"), candidate, trust_derivation)
     name = str(name_or_path)
     if name not in names():
         close = difflib.get_close_matches(name, names(), n=1)
@@ -181,21 +306,36 @@ def _source_key(text: str, path: Path, derivation: str) -> str:
     return h.hexdigest()
 
 
-def _load_cached(text: str, path: Path) -> Rig:
+def _load_cached(text: str, path: Path, trust_derivation: bool = False) -> Rig:
     """:func:`parse` through the on-disk cache; anything unusual goes to :func:`parse` (which
-    names the error)."""
+    names the error).  An untrusted file naming code that does not ship is refused before the
+    cache is looked at."""
     from avis_design.mechanics.cache import cached_value, enabled
 
+    def fresh():
+        return parse(text, path, trust_derivation=trust_derivation)
+
     if not enabled():
-        return parse(text, path)
+        return fresh()
     try:
-        derivation = tomllib.loads(text)["rig"]["derivation"]
-        if not isinstance(derivation, str):
-            return parse(text, path)
+        data = tomllib.loads(text)
+        rig_table = data["rig"]
+        if "derivation" in rig_table:
+            derivation = rig_table["derivation"]
+            if not isinstance(derivation, str) or not (trust_derivation or _is_shipped(derivation)):
+                return fresh()
+            if not _is_shipped(derivation):
+                _check_derivation(derivation, path, trust_derivation)
+                derivation = derivation[:-3] if derivation.endswith(".py") else derivation
+        elif "bodies" in data:
+            derivation = TOPOLOGY
+        else:
+            return fresh()
         key = _source_key(text, path, derivation)
-    except (tomllib.TOMLDecodeError, KeyError, TypeError, ModuleNotFoundError, ValueError):
-        return parse(text, path)
-    return cached_value("rig", Path(path).stem, key, lambda: parse(text, path, source_key=key), Rig)
+    except (tomllib.TOMLDecodeError, KeyError, TypeError, ModuleNotFoundError, ValueError, RigError):
+        return fresh()
+    return cached_value("rig", Path(path).stem, key,
+                        lambda: parse(text, path, source_key=key, trust_derivation=trust_derivation), Rig)
 
 
 def _require(table: dict, key: str, kind: type, where: str, path: Path):
@@ -250,12 +390,34 @@ def _spread(entry: dict, unit: str, spec: ParameterSpec, where: str, path: Path)
     return f"{text} {unit}", why
 
 
-def parse(text: str, path: Path, source_key: str | None = None) -> Rig:
+def _declared_specs(data: dict, rig_id: str, path: Path) -> dict[str, ParameterSpec]:
+    """Parameter specs of a declarative rig, inferred from where its mechanics uses them."""
+    from avis_design.mechanics import topology
+
+    given = data.get("parameters")
+    if not isinstance(given, dict):
+        raise RigError(f"{path}: missing table '[parameters]'")
+    for name in given:
+        if not (isinstance(name, str) and name.isidentifier() and len(name) <= 64) or name == "pi":
+            raise RigError(f"{path}: field 'parameters.{name}': a parameter name must be an identifier "
+                           "(letters, digits, _; up to 64 characters; not 'pi')")
+    try:
+        _, inferred = topology.read(data, path, rig_id, list(given))
+    except topology.TopologyError as exc:
+        raise RigError(str(exc)) from None
+    return {n: ParameterSpec(s.unit, s.rule, s.description) for n, s in inferred.items()}
+
+
+def parse(text: str, path: Path, source_key: str | None = None, *, trust_derivation: bool = False) -> Rig:
     """Parse and validate rig-file text; ``path`` is used in error messages.
 
     ``source_key``: the cache key of (text, path, derivation sources) if the caller has it;
-    computed here otherwise (after the derivation imported fine).
+    computed here otherwise (after the derivation imported fine).  ``trust_derivation``: see
+    :func:`load`.  A file with ``[[bodies]]`` and no ``[rig] derivation`` is declarative
+    (:mod:`avis_design.mechanics.topology`).
     """
+    from avis_design.mechanics import topology
+
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -263,14 +425,46 @@ def parse(text: str, path: Path, source_key: str | None = None) -> Rig:
     rig_table = data.get("rig")
     if not isinstance(rig_table, dict):
         raise RigError(f"{path}: missing table '[rig]'")
+    allowed = _TOP_LEVEL + topology.DECLARATIVE_TABLES
+    for key in data:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), allowed, n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise RigError(f"{path}: unknown table '{key}' (known: {', '.join(allowed)}){hint}")
     rig_id = _require(rig_table, "id", str, "rig.", path)
     title = _require(rig_table, "title", str, "rig.", path)
-    derivation = _require(rig_table, "derivation", str, "rig.", path)
-    try:
-        module = importlib.import_module(derivation)
-    except ModuleNotFoundError:
-        raise RigError(f"{path}: field 'rig.derivation' names module '{derivation}', which cannot be imported") from None
-    specs: dict[str, ParameterSpec] = getattr(module, "PARAMETERS")
+    meta_extra: dict[str, Any] = {}
+    if topology.is_declarative(data):
+        if "derivation" in rig_table:
+            raise RigError(f"{path}: field 'rig.derivation' given together with [[bodies]]: a rig is described "
+                           "either by a derivation module or by its own tables, not both")
+        derivation = TOPOLOGY
+        specs = _declared_specs(data, rig_id, path)
+        meta_extra["mechanics"] = {k: data[k] for k in topology.DECLARATIVE_TABLES if k in data}
+    else:
+        present = [k for k in topology.DECLARATIVE_TABLES if k in data]
+        if present and "derivation" not in rig_table:
+            raise RigError(f"{path}: table '{present[0]}' needs [[bodies]]: a declarative rig describes its bodies")
+        if present:
+            raise RigError(f"{path}: table '{present[0]}' given together with 'rig.derivation': a rig is described "
+                           "either by a derivation module or by its own tables, not both")
+        derivation = _require(rig_table, "derivation", str, "rig.", path)
+        folder = _check_derivation(derivation, path, trust_derivation)
+        if folder:
+            derivation = derivation[:-3] if derivation.endswith(".py") else derivation
+            meta_extra["derivation_folder"] = folder
+        try:
+            module = importlib.import_module(derivation)
+        except ImportError as exc:
+            raise RigError(f"{path}: field 'rig.derivation' names module '{derivation}', which cannot be imported "
+                           f"({exc.__class__.__name__}: {exc})") from None
+        specs = getattr(module, "PARAMETERS", None)
+        if not isinstance(specs, dict):
+            raise RigError(f"{path}: field 'rig.derivation': module '{derivation}' declares no PARAMETERS table")
+    if "designs" in data:
+        if not isinstance(data["designs"], dict):
+            raise RigError(f"{path}: field 'designs' must be a table of [designs.<name>] tables")
+        meta_extra["designs"] = data["designs"]
 
     given = data.get("parameters")
     if not isinstance(given, dict):
@@ -308,6 +502,7 @@ def parse(text: str, path: Path, source_key: str | None = None) -> Rig:
         parameters[name] = Parameter(name, si, spec.unit, f"{value:g} {unit}", source, spec.description, spread,
                                      spread_source)
     meta = {k: v for k, v in rig_table.items() if k not in ("id", "title", "derivation")}
+    meta.update(meta_extra)
     if source_key is None:
         try:
             source_key = _source_key(text, Path(path), derivation)
