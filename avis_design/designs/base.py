@@ -15,6 +15,8 @@ from avis_design.closed_loop import PoleSummary
 from avis_design.controller import Controller
 
 REGISTRY: dict[str, dict[str, Callable]] = {}
+#: designs that work on any rig from its declared actuators and sensors: {kind: fn}
+GENERIC: dict[str, Callable] = {}
 
 
 def register(rig_id: str, kind: str):
@@ -28,6 +30,27 @@ def register(rig_id: str, kind: str):
         return fn
 
     return deco
+
+
+def register_generic(kind: str):
+    """Decorator: register ``fn(rig, **options) -> DesignResult`` as design ``kind`` of every rig.
+
+    A generic design reads only what the rig declares (actuators, sensors, modes, spreads)
+    and raises :class:`DesignNotApplicable` with the reason where it cannot apply.  A rig's
+    own design of the same kind takes precedence.
+    """
+
+    def deco(fn):
+        if kind in GENERIC and GENERIC[kind] is not fn:
+            raise ValueError(f"generic design '{kind}' is registered twice")
+        GENERIC[kind] = fn
+        return fn
+
+    return deco
+
+
+class DesignNotApplicable(ValueError):
+    """A design that cannot be built for this rig: the message says why and what to try."""
 
 
 @dataclass
