@@ -1,5 +1,6 @@
 """On-disk model cache (avis_design.mechanics.cache): hit, miss on source change, corrupt
-entries, atomic writes, the directory override, and cached == fresh symbolically."""
+entries, atomic writes, the directory override, and cached == fresh symbolically.  The
+directory checks, the HMAC and the import following: tests/test_cache_security.py."""
 
 import dataclasses
 import importlib
@@ -150,24 +151,25 @@ def test_corrupt_entry_is_recomputed(tmp_deriv, cdir, garbage):
     cache.cached_derive(tmp_deriv.name, "direct", mod.derive)
     path = cache.entry_path(tmp_deriv.name, "direct")
     good = path.read_bytes()
+    # the crafted entries below are authentic (sealed with this cache's key): the checks of
+    # an entry's content are tested, not its HMAC (tests/test_cache_security.py)
+    secret = (cdir / cache._KEY_NAME).read_bytes()
+    entry = pickle.loads(cache._unseal(secret, good))
     if garbage == "truncated":
         garbage = good[: len(good) // 2]
     elif garbage == "other object":
-        garbage = pickle.dumps({"key": "x", "model": 42})
+        garbage = cache._seal(secret, pickle.dumps({"key": "x", "model": 42}))
     elif garbage == "not a model":  # right key and name, a value of another type
-        entry = pickle.loads(good)
         entry["value"] = 42
-        garbage = pickle.dumps(entry)
+        garbage = cache._seal(secret, pickle.dumps(entry))
     elif garbage == "other name":  # right key, the name of another entry
-        entry = pickle.loads(good)
         entry["name"] = "snapshot.other"
-        garbage = pickle.dumps(entry)
+        garbage = cache._seal(secret, pickle.dumps(entry))
     elif garbage == "wrong key":  # a well-formed entry of other sources under this name
-        entry = pickle.loads(good)
         assert set(entry) == {"key", "name", "value"} and entry["name"] == f"{tmp_deriv.name}.direct"
         entry["key"] = "0" * 64
         entry["value"] = dataclasses.replace(entry["value"], K=sp.Matrix([[123]]))
-        garbage = pickle.dumps(entry)
+        garbage = cache._seal(secret, pickle.dumps(entry))
     path.write_bytes(garbage)
     rejected = cache.STATS.rejected
     fn = Counter(mod.derive)
@@ -188,7 +190,7 @@ def test_write_is_atomic(tmp_deriv, cdir, monkeypatch):
     failures = cache.STATS.write_failures
     model = cache.cached_derive(tmp_deriv.name, "direct", mod.derive)  # the derivation still succeeds
     assert model.K[0, 0] == mod.k and cache.STATS.write_failures == failures + 1
-    # neither a partial entry nor a temporary file is left (the imports index is not an entry)
+    # neither a partial entry nor a temporary file is left (nor a key: its fsync failed too)
     assert [p.name for p in cdir.iterdir() if p.name != cache._INDEX_NAME] == []
 
 
@@ -287,7 +289,7 @@ m = {{ value = 2.0, unit = "kg", source = "assumed: test" }}
 @pytest.fixture
 def tmp_rig(tmp_deriv):
     """write(factor, scale, k_n_per_mm) -> path of a rig file on the throw-away derivation."""
-    rig_path = tmp_deriv.root / "tmp_rig.toml"
+    rig_path = tmp_deriv.root.parent / "tmp_rig.toml"  # beside the derivation package it names
 
     def write(factor=1, scale=None, k=3.0):
         (tmp_deriv.root / "deriv.py").write_text(DERIV.format(pkg=tmp_deriv.name.split(".")[0], factor=factor))
@@ -305,21 +307,26 @@ def tmp_rig(tmp_deriv):
     return write
 
 
+def load_own(path):
+    """The rig file names its own (throw-away) derivation, which runs only when trusted."""
+    return rigs.load(path, trust_derivation=True)
+
+
 def snapshot_k(path) -> float:
-    return float(rigs.load(path).snapshot("direct").numbers.K[0, 0])
+    return float(load_own(path).snapshot("direct").numbers.K[0, 0])
 
 
 def test_rig_and_snapshot_are_cached(tmp_rig, cdir):
     path = tmp_rig(factor=1, k=3.0)
-    first = rigs.load(path)
+    first = load_own(path)
     assert first.values == {"k": 3000.0, "m": 2.0}  # 3 N/mm in SI
     hits = cache.VALUE_STATS.hits
-    again = rigs.load(path)
+    again = load_own(path)
     assert again == first and again.source_key == first.source_key and cache.VALUE_STATS.hits == hits + 1
     snap = again.snapshot("direct")
     assert snap.numbers.K[0, 0] == 3000.0 and snap.numbers.M[0, 0] == 2.0 and snap.measurements == ("x_ddot",)
     hits = cache.VALUE_STATS.hits
-    cached = rigs.load(path).snapshot("direct")
+    cached = load_own(path).snapshot("direct")
     assert cache.VALUE_STATS.hits == hits + 2 and cached is not snap
     np.testing.assert_array_equal(cached.numbers.K, snap.numbers.K)
 
@@ -328,7 +335,7 @@ def test_rig_file_edit_is_a_miss(tmp_rig, cdir):
     path = tmp_rig(k=3.0)
     assert snapshot_k(path) == 3000.0
     tmp_rig(k=5.0)  # same derivation, edited rig file
-    assert rigs.load(path).values["k"] == 5000.0 and snapshot_k(path) == 5000.0
+    assert load_own(path).values["k"] == 5000.0 and snapshot_k(path) == 5000.0
 
 
 def test_derivation_source_edit_is_a_miss(tmp_rig, cdir):
@@ -348,7 +355,7 @@ def test_imported_module_edit_is_a_miss(tmp_rig, cdir):
 @pytest.mark.parametrize("what", ["avis_design", "sympy", "pint"])
 def test_package_version_change_is_a_miss(tmp_rig, cdir, monkeypatch, what):
     path = tmp_rig()
-    rigs.load(path).snapshot("direct")
+    load_own(path).snapshot("direct")
     misses = cache.VALUE_STATS.misses
     if what == "avis_design":
         monkeypatch.setattr(cache.avis_design, "__version__", "999.0")
@@ -364,13 +371,13 @@ def test_invalid_rig_file_is_never_cached(tmp_rig, cdir):
     path.write_text(path.read_text().replace("value = 2.0", "value = -2.0"))
     for _ in range(2):
         with pytest.raises(rigs.RigError, match="parameters.m"):
-            rigs.load(path)
+            load_own(path)
     assert list(cdir.glob("rig.*.pickle")) == []
 
 
 def test_corrupt_snapshot_entry_is_recomputed(tmp_rig, cdir):
     path = tmp_rig()
-    rigs.load(path).snapshot("direct")
+    load_own(path).snapshot("direct")
     (entry,) = cdir.glob("snapshot.*.pickle")
     entry.write_bytes(pickle.dumps({"key": "0" * 64, "name": entry.name.rsplit("-", 1)[0], "value": 42}))
     rejected = cache.VALUE_STATS.rejected
@@ -461,7 +468,7 @@ def test_value_write_failure_is_counted_and_leaves_nothing(cdir, monkeypatch):
     failures = cache.VALUE_STATS.write_failures
     assert cache.cached_value("demo", "w", "1" * 64, lambda: [1, 2], list) == [1, 2]
     assert cache.VALUE_STATS.write_failures == failures + 1
-    assert list(cdir.iterdir()) == []  # no entry, no temporary file
+    assert [p.name for p in cdir.iterdir()] == [cache._KEY_NAME]  # the key; no entry, no temporary file
 
 
 def test_value_bypass_when_disabled(cdir, monkeypatch):
