@@ -313,6 +313,9 @@ class _Reader:
         raise TopologyError(f"{self.path}: field '{where}' {msg}")
 
     def table(self, entry: Any, where: str, allowed: set[str], required: set[str]) -> dict:
+        if isinstance(entry, dict) and where.endswith("]") and isinstance(entry.get("name"), str) \
+                and entry["name"].isidentifier() and len(entry["name"]) <= 64:
+            where = f"{where.rsplit('[', 1)[0]}.{entry['name']}"  # name the element, not its index
         if not isinstance(entry, dict):
             self.fail(where, f"must be a table, got {type(entry).__name__}")
         for key in entry:
@@ -1149,6 +1152,7 @@ def kane_equations(topo: Topology):
     acc_map = {ui.diff(t): ai for ui, ai in zip(u, acc_syms)}
     fa_syms = [me.dynamicsymbols(f"af__{i}") for i in range(len(fu))]
     facc = {v.diff(t): a for v, a in zip(fu, fa_syms)}
+    at_rest.update({a: 0 for a in (*acc_syms, *fa_syms)})
     sensors = []
     for s in topo.sensors:
         rows = {"Cq": None, "Cv": None, "Ca": None, "C0q": None, "C0v": None}

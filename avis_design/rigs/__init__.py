@@ -162,7 +162,7 @@ def _topology_derivation(rig: "Rig"):
         tables = dict(rig.meta.get("mechanics", {}))
         tables["parameters"] = {n: {"unit": p.unit} for n, p in rig.parameters.items()}
         topo, specs = topology.read(tables, rig.path, rig.id, list(rig.parameters))
-        _TOPOLOGIES[memo_key] = topology.Derivation(topo, specs)
+        _TOPOLOGIES[memo_key] = topology.Derivation(topo, specs, rig.meta.get("measurements"))
     return _TOPOLOGIES[memo_key]
 
 
@@ -279,19 +279,32 @@ def load(name_or_path: str | Path, *, trust_derivation: bool = False) -> Rig:
     ``trust_derivation``: allow a rig file's ``[rig] derivation`` to name a Python module beside
     the file (its code runs).  Without it only the derivations shipped with the package, or the
     file's own declarative mechanics, are used (:func:`_check_derivation`).
+
+    The file is read as bytes (:func:`~avis_design.rigs.safe_toml.read_file`: bounded, never
+    blocking) and checked by :func:`~avis_design.rigs.safe_toml.load_toml` before anything else
+    looks at it; a path the OS cannot use (too long, a NUL byte...) is a RigError naming it.
     """
-    candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
-        if not candidate.is_file():
-            raise RigError(f"{candidate}: no such rig file")
-        return _load_cached(candidate.read_text(encoding="utf-8"), candidate, trust_derivation)
+    from os import PathLike
+
+    from avis_design.rigs.safe_toml import read_file, shown
+
+    if not isinstance(name_or_path, (str, PathLike)):
+        raise RigError(f"a rig is given by its id or a path, got {type(name_or_path).__name__}")
+    try:
+        candidate = Path(name_or_path)
+        by_path = candidate.suffix == ".toml" or candidate.exists()
+    except (OSError, ValueError, TypeError) as exc:  # e.g. a name too long for the file system
+        raise RigError(f"{shown(name_or_path)}: not a usable rig file path "
+                       f"({getattr(exc, 'strerror', None) or exc})") from None
+    if by_path:
+        return _load_cached(read_file(candidate), candidate, trust_derivation)
     name = str(name_or_path)
     if name not in names():
-        close = difflib.get_close_matches(name, names(), n=1)
+        close = difflib.get_close_matches(name[:100], names(), n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ""
-        raise RigError(f"unknown rig '{name}': built-in rigs are {', '.join(names())}{hint}")
+        raise RigError(f"unknown rig '{shown(name)}': built-in rigs are {', '.join(names())}{hint}")
     path = builtin_path(name)
-    return _load_cached(path.read_text(encoding="utf-8"), path)
+    return _load_cached(read_file(path), path)
 
 
 def _source_key(text: str, path: Path, derivation: str) -> str:
@@ -306,11 +319,16 @@ def _source_key(text: str, path: Path, derivation: str) -> str:
     return h.hexdigest()
 
 
-def _load_cached(text: str, path: Path, trust_derivation: bool = False) -> Rig:
-    """:func:`parse` through the on-disk cache; anything unusual goes to :func:`parse` (which
-    names the error).  An untrusted file naming code that does not ship is refused before the
-    cache is looked at."""
+def _load_cached(raw: bytes, path: Path, trust_derivation: bool = False) -> Rig:
+    """:func:`parse` through the on-disk cache.  ``raw``: the file's bytes, checked first by
+    :func:`~avis_design.rigs.safe_toml.load_toml` (a malformed file is refused there, naming
+    the field); anything else unusual goes to :func:`parse` (which names the error).  An
+    untrusted file naming code that does not ship is refused before the cache is looked at."""
     from avis_design.mechanics.cache import cached_value, enabled
+    from avis_design.rigs.safe_toml import load_toml
+
+    data = load_toml(raw, path)
+    text = raw.decode("utf-8")  # load_toml decoded it already: cannot fail
 
     def fresh():
         return parse(text, path, trust_derivation=trust_derivation)
@@ -318,8 +336,9 @@ def _load_cached(text: str, path: Path, trust_derivation: bool = False) -> Rig:
     if not enabled():
         return fresh()
     try:
-        data = tomllib.loads(text)
         rig_table = data["rig"]
+        if not isinstance(rig_table, dict):
+            return fresh()
         if "derivation" in rig_table:
             derivation = rig_table["derivation"]
             if not isinstance(derivation, str) or not (trust_derivation or _is_shipped(derivation)):
@@ -332,28 +351,43 @@ def _load_cached(text: str, path: Path, trust_derivation: bool = False) -> Rig:
         else:
             return fresh()
         key = _source_key(text, path, derivation)
-    except (tomllib.TOMLDecodeError, KeyError, TypeError, ModuleNotFoundError, ValueError, RigError):
+    except (KeyError, TypeError, ModuleNotFoundError, ValueError, RigError):
         return fresh()
-    return cached_value("rig", Path(path).stem, key,
+    return cached_value("rig", Path(path).stem[:64], key,  # the key covers the whole path
                         lambda: parse(text, path, source_key=key, trust_derivation=trust_derivation), Rig)
 
 
 def _require(table: dict, key: str, kind: type, where: str, path: Path):
+    """``table[key]`` as a ``kind``, or a RigError naming the field ``where + key``.  For
+    ``kind=float`` an integer is taken (exactly representable: up to 2**53) and the number must
+    be finite."""
+    from avis_design.rigs.safe_toml import MAX_INTEGER, brief
+
     if key not in table:
         raise RigError(f"{path}: missing field '{where}{key}'")
     value = table[key]
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        if abs(value) > MAX_INTEGER:
+            raise RigError(f"{path}: field '{where}{key}': an integer beyond 2**53 is not representable exactly")
         value = float(value)
     if not isinstance(value, kind) or isinstance(value, bool):
-        raise RigError(f"{path}: field '{where}{key}' must be a {kind.__name__}, got {type(value).__name__} {value!r}")
+        raise RigError(f"{path}: field '{where}{key}' must be a {kind.__name__}, got {type(value).__name__} "
+                       f"{brief(value)}")
+    if kind is float and not abs(value) < float("inf"):  # inf or nan
+        raise RigError(f"{path}: field '{where}{key}' must be a finite number, got {value}")
     return value
 
 
 def _check_rule(value: float, spec: ParameterSpec, field_name: str, path: Path) -> None:
+    """RigError naming ``field_name`` unless ``value`` (SI) is finite and obeys ``spec.rule``."""
+    if not abs(value) < float("inf"):  # inf or nan
+        raise RigError(f"{path}: field '{field_name}' must be a finite number, got {value}")
     if spec.rule == "positive" and not value > 0:
         raise RigError(f"{path}: field '{field_name}' must be positive ({spec.description or spec.unit}), got {value}")
     if spec.rule == "nonnegative" and not value >= 0:
         raise RigError(f"{path}: field '{field_name}' must be >= 0 ({spec.description or spec.unit}), got {value}")
+    if spec.rule not in ("positive", "nonnegative", "any"):
+        raise RigError(f"{path}: field '{field_name}': the derivation declares the unknown sign rule {spec.rule!r}")
 
 
 def _spread(entry: dict, unit: str, spec: ParameterSpec, where: str, path: Path) -> tuple[str, str]:
@@ -363,29 +397,40 @@ def _spread(entry: dict, unit: str, spec: ParameterSpec, where: str, path: Path)
         if "spread_source" in entry:
             raise RigError(f"{path}: field '{where}.spread_source' given without '{where}.spread'")
         return "", ""
+    import re
+
+    from avis_design.rigs.safe_toml import brief
+
     text = _require(entry, "spread", str, where + ".", path).strip()
     why = _require(entry, "spread_source", str, where + ".", path).strip()
     if not (why.startswith("seed") or why.startswith("assumed:") or why.startswith("standard")):
         raise RigError(f"{path}: field '{where}.spread_source' must say where the spread comes from "
-                       f"('seed NNN', 'standard' or 'assumed: why'), got {why!r}")
+                       f"('seed NNN', 'standard' or 'assumed: why'), got {brief(why)}")
     parts = text.split(":")
     if len(parts) != 3 or parts[0] not in ("uniform", "normal"):
         raise RigError(f"{path}: field '{where}.spread' must be 'uniform:LO:HI' or 'normal:MEAN:STD' "
-                       f"(in {unit}), got {text!r}")
-    try:
-        a, b = float(parts[1]), float(parts[2])
-    except ValueError:
-        raise RigError(f"{path}: field '{where}.spread': '{parts[1]}' and '{parts[2]}' must be numbers") from None
-    lo, hi = to_si(a, unit, spec.unit), to_si(b, unit, spec.unit)  # the unit was checked with the value
-    std = to_si(a + b, unit, spec.unit) - lo  # a standard deviation is a difference: no offset
+                       f"(in {unit}), got {brief(text)}")
+    number = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d{1,3})?"  # plain decimals: no inf, nan, spaces
+    if not (re.fullmatch(number, parts[1]) and re.fullmatch(number, parts[2])):
+        raise RigError(f"{path}: field '{where}.spread': {brief(parts[1])} and {brief(parts[2])} must be numbers")
+    a, b = float(parts[1]), float(parts[2])
+    if not (abs(a) < float("inf") and abs(b) < float("inf")):
+        raise RigError(f"{path}: field '{where}.spread': the numbers must be finite, got {brief(text)}")
+    try:  # the unit was checked with the value; the numbers may still overflow in SI
+        lo, hi = to_si(a, unit, spec.unit), to_si(b, unit, spec.unit)
+        if parts[0] == "normal":  # a standard deviation is a difference: no offset
+            std = to_si(a + b, unit, spec.unit) - lo
+    except UnitError as exc:
+        raise RigError(f"{path}: field '{where}.spread': {exc}") from None
     if parts[0] == "uniform":
         if not hi > lo:
-            raise RigError(f"{path}: field '{where}.spread': uniform:LO:HI needs HI > LO, got {text!r}")
+            raise RigError(f"{path}: field '{where}.spread': uniform:LO:HI needs HI > LO, got {brief(text)}")
         for v, label in ((lo, "LO"), (hi, "HI")):
             _check_rule(v, spec, f"{where}.spread {label}", path)
     else:
-        if not std > 0:
-            raise RigError(f"{path}: field '{where}.spread': normal:MEAN:STD needs STD > 0, got {text!r}")
+        if not 0 < std < float("inf"):
+            raise RigError(f"{path}: field '{where}.spread': normal:MEAN:STD needs STD > 0 and finite, "
+                           f"got {brief(text)}")
         _check_rule(lo, spec, f"{where}.spread MEAN", path)
     return f"{text} {unit}", why
 
@@ -402,9 +447,21 @@ def _declared_specs(data: dict, rig_id: str, path: Path) -> dict[str, ParameterS
             raise RigError(f"{path}: field 'parameters.{name}': a parameter name must be an identifier "
                            "(letters, digits, _; up to 64 characters; not 'pi')")
     try:
-        _, inferred = topology.read(data, path, rig_id, list(given))
+        topo, inferred = topology.read(data, path, rig_id, list(given))
     except topology.TopologyError as exc:
         raise RigError(str(exc)) from None
+    measured = data["rig"].get("measurements")
+    if measured is not None:
+        known = [*(s.name for s in topo.sensors),
+                 *(f"{c}{x}" for c in topo.coordinates for x in ("", "_dot", "_ddot"))]
+        if not isinstance(measured, list) or not measured or not all(isinstance(m, str) for m in measured):
+            raise RigError(f"{path}: field 'rig.measurements' must be a list of signal names")
+        for i, m in enumerate(measured):
+            if m not in known:
+                close = difflib.get_close_matches(m, known, n=1)
+                hint = f"; did you mean '{close[0]}'?" if close else ""
+                raise RigError(f"{path}: field 'rig.measurements[{i}]': {m!r} is neither a sensor nor a coordinate "
+                               f"signal (q, q_dot, q_ddot){hint}")
     return {n: ParameterSpec(s.unit, s.rule, s.description) for n, s in inferred.items()}
 
 
@@ -481,7 +538,9 @@ def parse(text: str, path: Path, source_key: str | None = None, *, trust_derivat
             raise RigError(f"{path}: missing field '{where}' ({spec.description}, in {spec.unit})")
         entry = given[name]
         if not isinstance(entry, dict):
-            raise RigError(f"{path}: field '{where}' must be a table {{ value, unit, source }}, got {entry!r}")
+            from avis_design.rigs.safe_toml import brief
+
+            raise RigError(f"{path}: field '{where}' must be a table {{ value, unit, source }}, got {brief(entry)}")
         for key in entry:
             if key not in ("value", "unit", "source", "spread", "spread_source"):
                 raise RigError(f"{path}: unknown key '{where}.{key}' (expected value, unit, source; "
@@ -490,13 +549,16 @@ def parse(text: str, path: Path, source_key: str | None = None, *, trust_derivat
         unit = _require(entry, "unit", str, where + ".", path)
         source = _require(entry, "source", str, where + ".", path).strip()
         if not (source.startswith("seed") or source.startswith("assumed:") or source.startswith("standard")):
+            from avis_design.rigs.safe_toml import brief
+
             raise RigError(
-                f"{path}: field '{where}.source' must start with 'seed NNN', 'standard' or 'assumed: why', got {source!r}"
+                f"{path}: field '{where}.source' must start with 'seed NNN', 'standard' or 'assumed: why', "
+                f"got {brief(source)}"
             )
         try:
             si = to_si(value, unit, spec.unit)
-        except UnitError as exc:
-            raise RigError(f"{path}: field '{where}.unit': {exc}") from None
+        except UnitError as exc:  # exc.part: the unit, or the value (not finite in SI)
+            raise RigError(f"{path}: field '{where}.{exc.part}': {exc}") from None
         _check_rule(si, spec, where, path)
         spread, spread_source = _spread(entry, unit, spec, where, path)
         parameters[name] = Parameter(name, si, spec.unit, f"{value:g} {unit}", source, spec.description, spread,
