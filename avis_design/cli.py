@@ -1,7 +1,17 @@
-"""The ``avis-design`` command line: rigs, derive, check, design, demo.
+"""The ``avis-design`` command line: rigs, derive, check, design, export, verify, sweep, report, demo.
+
+Wherever a command takes a rig, it takes a built-in rig id or the path of a rig file
+(``docs/rig_file.md``); the rig is loaded once and the loaded rig is what the command
+works on.  ``--trust-derivation`` lets a rig file name its own Python derivation module
+(otherwise only the project's ``derivations`` package is accepted).
 
 Exit codes: 0 success; 1 the work ran but its verdict is negative (a check failed, a
-design is unstable or was refused); 2 bad input (unknown rig, bad rig file, bad option).
+design is unstable or was refused, a design failed numerically: no H-infinity controller,
+a solver failure, a diverged adaptation, an error raised inside numpy/scipy/python-control
+during the design; verification failed); 2 bad input (unknown rig, a
+rig or controller file that cannot be read or is invalid -- the message names the file --,
+bad option, a design not applicable to the rig, a broken design plug-in); 3 internal error
+(a bug: the message says so, ``--debug`` shows the traceback).
 Errors print one line without a traceback unless ``--debug`` is given.
 click parses; the work is done by the library functions this module calls.
 """
@@ -16,11 +26,78 @@ from pathlib import Path
 
 import click
 
-EXIT_OK, EXIT_VERDICT, EXIT_INPUT = 0, 1, 2
+EXIT_OK, EXIT_VERDICT, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+
+#: refusals of an argument by the library (exit 2), checked first: e.g. a SynthesisError
+#: that is also an InputError is bad input
+_INPUT_REFUSALS = (("avis_design.validate", "InputError"),)
+#: numerical failures of a design or an export (exit 1), as (module, class): matched only
+#: if that module is loaded (an exception of a class never imported cannot occur)
+_NUMERICAL_FAILURES = (
+    ("avis_design.synthesis.hinfinity", "SynthesisError"),
+    ("avis_design.synthesis.lmi", "LMIError"),
+    ("avis_design.adaptive.fxlms", "DivergenceError"),
+    ("avis_design.adaptive.feaf", "FeAFDiverged"),
+    ("avis_design.runtime.adaptive", "AdaptationDiverged"),
+    ("avis_design.export.writer", "UnstableControllerError"),
+    ("numpy.linalg", "LinAlgError"),
+)
+#: bad input that is not a ValueError or OSError (exit 2)
+_INPUT_FAILURES = (("avis_design.designs", "DesignPluginError"),)
 
 
 class VerdictError(Exception):
     """The command ran but the result is negative (exit code 1)."""
+
+
+class InputError(Exception):
+    """Bad input found by the CLI, e.g. a file that cannot be read (exit code 2); names the file."""
+
+
+class DesignFailure(Exception):
+    """A design that failed inside the numerical libraries it calls (exit code 1)."""
+
+
+def _raised_in_project(exc: BaseException, also: tuple[str, ...] = ()) -> bool:
+    """True if ``exc`` was raised by this project's code (avis_design, derivations) or by the
+    modules ``also`` (a plug-in's design, a rig's own derivation), not by a library they
+    call: the innermost frame of the traceback decides."""
+    if exc.__traceback__ is None:
+        return True
+    origin = _origin(exc)
+    return origin.split(".")[0] in ("avis_design", "derivations") or origin in also
+
+
+def _origin(exc: BaseException) -> str:
+    """The module in which ``exc`` was raised (innermost traceback frame)."""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return str(tb.tb_frame.f_globals.get("__name__", "?")) if tb is not None else "?"
+
+
+def _loaded_classes(names) -> tuple[type, ...]:
+    out = []
+    for module, name in names:
+        cls = getattr(sys.modules.get(module), name, None)
+        if isinstance(cls, type):
+            out.append(cls)
+    return tuple(out)
+
+
+def _file_message(path, exc: BaseException) -> str:
+    """``"<path>: <what is wrong>"`` for a file that could not be loaded."""
+    if isinstance(exc, UnicodeDecodeError):
+        detail = f"not UTF-8 text (byte {exc.start}: {exc.reason})"
+    elif isinstance(exc, RecursionError):
+        detail = "nested too deeply to read"
+    elif isinstance(exc, OSError):
+        detail = f"cannot read: {exc.strerror or exc}"
+    else:
+        detail = str(exc)
+        if str(path) in detail:
+            return detail
+    return f"{path}: {detail}"
 
 
 def _progress(msg: str) -> "_Step":
@@ -45,6 +122,7 @@ class _Step:
 
 
 def _handle_errors(fn):
+    """Exit codes of the module docstring; one line per error, tracebacks with ``--debug``."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         ctx = click.get_current_context()
@@ -56,23 +134,45 @@ def _handle_errors(fn):
             ctx.exit(EXIT_VERDICT)
         except click.exceptions.Exit:
             raise
-        except (ValueError, KeyError, FileExistsError, FileNotFoundError, TypeError) as exc:
+        except Exception as exc:
             if debug:
                 raise
-            click.echo(f"avis-design: error: {exc}", err=True)
-            ctx.exit(EXIT_INPUT)
-        except Exception as exc:  # unexpected: one line, the traceback only with --debug
-            if debug:
-                raise
-            click.echo(f"avis-design: internal error: {exc.__class__.__name__}: {exc} (rerun with --debug)", err=True)
-            ctx.exit(EXIT_VERDICT)
+            if isinstance(exc, _loaded_classes(_INPUT_REFUSALS)):
+                click.echo(f"avis-design: error: {exc}", err=True)
+                ctx.exit(EXIT_INPUT)
+            if isinstance(exc, (DesignFailure,) + _loaded_classes(_NUMERICAL_FAILURES)):
+                click.echo(f"avis-design: failed: {exc.__class__.__name__}: {exc}", err=True)
+                ctx.exit(EXIT_VERDICT)
+            if isinstance(exc, (InputError, ValueError, OSError) + _loaded_classes(_INPUT_FAILURES)):
+                click.echo(f"avis-design: error: {exc}", err=True)
+                ctx.exit(EXIT_INPUT)
+            click.echo(f"avis-design: internal error: {exc.__class__.__name__}: {exc} (a bug; rerun with --debug "
+                       "for the traceback)", err=True)
+            ctx.exit(EXIT_INTERNAL)
     return wrapper
+
+
+def _load_rig(spec: str):
+    """The rig ``spec`` names (a rig id or a rig-file path), loaded once for the command.
+
+    Any refusal is bad input naming the file: the loader's own errors, and a file that
+    cannot be read (OSError, not UTF-8, nested too deeply).
+    """
+    from avis_design import rigs
+
+    trust = click.get_current_context().find_root().params.get("trust_derivation", False)
+    try:
+        return rigs.load(spec, trust_derivation=trust)
+    except (ValueError, OSError, RecursionError) as exc:
+        raise InputError(_file_message(spec, exc)) from exc
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--debug", is_flag=True, help="Show full tracebacks on errors.")
+@click.option("--trust-derivation", "trust_derivation", is_flag=True,
+              help="allow the rig file's own Python derivation module beside it to run")
 @click.version_option(package_name="avis_design")
-def main(debug: bool) -> None:
+def main(debug: bool, trust_derivation: bool) -> None:
     """Active vibration isolation: derive, check, design and export controllers."""
 
 
@@ -83,34 +183,44 @@ def rigs_cmd() -> None:
     from avis_design import rigs
 
     for name in rigs.names():
-        rig = rigs.load(name)
+        rig = _load_rig(name)
         click.echo(f"{rig.id:20s} {rig.title}")
+
+
+def _echo_designs(rig, kinds) -> None:
+    from avis_design import designs
+
+    for kind in kinds:
+        source = designs.design_source(rig, kind)
+        tag = "[generic] " if source == "generic" else ""
+        click.echo(f"  {kind:14s} {tag}{designs.summary(rig, kind)}")
+        opts = [f"{name}={default!r}" for name, default in designs.design_options(rig, kind).items()
+                if name != "model"]  # model: a programmatic hook, not a CLI option
+        if opts:
+            click.echo(f"  {'':14s} options: {', '.join(opts)}")
 
 
 @main.command("designs")
 @click.argument("rig", required=False)
 @_handle_errors
 def designs_cmd(rig: str | None) -> None:
-    """List the ready designs (of RIG, or of every rig) with their options and defaults."""
-    import inspect
-
+    """List the ready designs (of RIG, a rig id or a rig file; or of every rig, and the generic
+    ones) with their options and defaults."""
     from avis_design import designs
 
-    table = designs.available()
     if rig is not None:
-        from avis_design import rigs
-
-        rig = rigs.load(rig).id
-        table = {rig: designs.available(rig)}
-    for rig_id, kinds in table.items():
+        r = _load_rig(rig)
+        click.echo(r.id)
+        _echo_designs(r, designs.available(r))
+        return
+    for rig_id, kinds in designs.available().items():
         click.echo(rig_id)
-        for kind in kinds:
-            doc = (inspect.getdoc(designs.design_function(rig_id, kind)) or "").split("\n")[0]
-            click.echo(f"  {kind:14s} {doc}")
-            opts = [f"{name}={default!r}" for name, default in designs.design_options(rig_id, kind).items()
-                    if name != "model"]  # model: a programmatic hook, not a CLI option
-            if opts:
-                click.echo(f"  {'':14s} options: {', '.join(opts)}")
+        _echo_designs(rig_id, kinds)
+    generic = designs.generic_kinds()
+    if generic:
+        click.echo("generic (any rig; refused with the reason where the rig lacks what they need)")
+        for kind in generic:
+            click.echo(f"  {kind:14s} {designs.summary(None, kind)}")
 
 
 @main.command()
@@ -120,9 +230,7 @@ def designs_cmd(rig: str | None) -> None:
 @_handle_errors
 def derive(rig: str, method: str, fmt: str) -> None:
     """Derive the linear model M, D, K, B, K0, D0 of RIG (a rig id or a rig file)."""
-    from avis_design import rigs
-
-    r = rigs.load(rig)
+    r = _load_rig(rig)
     with _progress(f"deriving {r.id} ({method})"):
         model = r.derive(method)
     if fmt == "text":
@@ -151,9 +259,7 @@ def _check_reports(r):
 @_handle_errors
 def check(rig: str) -> None:
     """Controllability (actuators) and observability (sensors) of RIG, mode by mode."""
-    from avis_design import rigs
-
-    r = rigs.load(rig)
+    r = _load_rig(rig)
     with _progress(f"checking {r.id}"):
         model, ctrb, obsv = _check_reports(r)
     click.echo(f"{r.id}: inputs {list(model.inputs)}")
@@ -164,25 +270,23 @@ def check(rig: str) -> None:
         raise VerdictError(f"{r.id}: not controllable and observable from the actuators and sensors")
 
 
-def _sampled_data(rig_id: str, result, fs: float, method: str, delay: int, allow_unstable: str | None = None):
-    """The loop as it will run (ZOH plant, discretised controller, computation delay); refuse if unstable."""
-    from avis_design import rigs
+def _sampled_data(r, result, fs: float, method: str, delay: int, allow_unstable: str | None = None):
+    """The loop as it will run (ZOH plant, discretised controller, computation delay) on the
+    loaded rig R; refuse if unstable."""
     from avis_design.discrete_check import sampled_data_check
 
-    check = sampled_data_check(rigs.load(rig_id).derive("kane"), [result.controller], fs, method=method,
-                               delay_samples=delay)
+    check = sampled_data_check(r.derive("kane"), [result.controller], fs, method=method, delay_samples=delay)
     click.echo(check.line())
     if not check.stable and allow_unstable is None:
-        raise VerdictError(f"{result.controller.kind} on {rig_id} is unstable as a sampled-data loop at {fs:g} Hz "
+        raise VerdictError(f"{result.controller.kind} on {r.id} is unstable as a sampled-data loop at {fs:g} Hz "
                            f"with a {delay}-sample delay; raise --fs, or lower the design's gain; nothing written")
     return check
 
 
-def _loop_margin_lines(rig_id: str, result) -> list[str]:
-    from avis_design import rigs
+def _loop_margin_lines(r, result) -> list[str]:
     from avis_design.margins import rig_loop_margins
 
-    lm = rig_loop_margins(rigs.load(rig_id).derive("kane"), result.controller)
+    lm = rig_loop_margins(r.derive("kane"), result.controller)
     return lm.lines() if lm is not None else ["margins: feedforward controller, no loop through the plant"]
 
 
@@ -211,7 +315,12 @@ def _write_design(result, out: Path, fs: float, method: str, force: bool, extra:
 
 
 def _build_design(r, kind: str, fs: float | None, options) -> tuple:
-    """Design KIND for rig R with the CLI's options; returns (result, sample rate in Hz).
+    """Design KIND for the loaded rig R with the CLI's options; returns (result, sample rate in Hz).
+
+    A ValueError raised inside a library the design calls (numpy, scipy, python-control...)
+    is a numerical failure of the design (:class:`DesignFailure`, exit 1); one raised by the
+    project's code, the design's own module or the rig's derivation is a refusal of the
+    input (exit 2).
 
     The rate: ``--fs`` if given (and passed on to designs that take ``fs_hz``), else the
     design's own rate (its ``fs_hz`` default), else its ``min_sample_rate_hz`` figure, else
@@ -219,14 +328,21 @@ def _build_design(r, kind: str, fs: float | None, options) -> tuple:
     """
     from avis_design import designs
 
-    opts = designs.parse_options(r.id, kind, options)
-    own = designs.sample_rate_hz(r.id, kind, opts)
+    opts = designs.parse_options(r, kind, options)
+    own = designs.sample_rate_hz(r, kind, opts)
     if fs is not None and own is not None:
         if "fs_hz" in opts and float(opts["fs_hz"]) != fs:
             raise ValueError(f"--fs {fs:g} and --option fs_hz={opts['fs_hz']} disagree; give one")
         opts["fs_hz"] = fs
     with _progress(f"designing {kind} for {r.id}"):
-        result = designs.design(r, kind, **opts)
+        try:
+            result = designs.design(r, kind, **opts)
+        except ValueError as exc:  # the project's ValueErrors are refusals; a library's, numerical failures
+            fn = designs.design_function(r, kind)
+            modules = (getattr(getattr(fn, "generic", fn), "__module__", ""), r.derivation)
+            if _raised_in_project(exc, modules):
+                raise
+            raise DesignFailure(f"{kind} on {r.id}: {exc.__class__.__name__} in {_origin(exc)}: {exc}") from exc
     if fs is None:
         fs = own or float(result.figures.get("min_sample_rate_hz", designs.DEFAULT_SAMPLE_RATE_HZ))
     return result, fs
@@ -248,15 +364,13 @@ _OPTION_HELP = "Design option NAME=VALUE (repeatable), e.g. -O zeta=0.4; see `av
 @_handle_errors
 def design(rig: str, kind: str, fs: float | None, options, method: str, delay: int, out: Path, force: bool) -> None:
     """Design a controller for RIG, check it in closed loop and export it to OUT."""
-    from avis_design import rigs
-
-    r = rigs.load(rig)
+    r = _load_rig(rig)
     result, fs = _build_design(r, kind, fs, options)
     click.echo(result.report())
     if not result.closed_loop.stable:
         raise VerdictError(f"{kind} design for {r.id} is unstable in closed loop; nothing written")
-    check = _sampled_data(r.id, result, fs, method, delay)
-    margins = _loop_margin_lines(r.id, result)
+    check = _sampled_data(r, result, fs, method, delay)
+    margins = _loop_margin_lines(r, result)
     click.echo("\n".join(margins))
     with _progress(f"exporting at {fs:g} Hz ({method})"):
         paths = _write_design(result, out, fs, method, force, [check.line(), *margins], rig=r)
@@ -282,12 +396,11 @@ def design(rig: str, kind: str, fs: float | None, options, method: str, delay: i
 def export(rig, kind, fs, options, method, prewarp_hz, realization, formats, allow_unstable, delay, out, force) -> None:
     """Design KIND for RIG and export it with full control over the file formats."""
     from avis_design import export as exporter
-    from avis_design import rigs
 
-    r = rigs.load(rig)
+    r = _load_rig(rig)
     result, fs = _build_design(r, kind, fs, options)
     fmts = tuple(x.strip() for x in formats.split(",") if x.strip())
-    _sampled_data(r.id, result, fs, method, delay, allow_unstable)
+    _sampled_data(r, result, fs, method, delay, allow_unstable)
     out.mkdir(parents=True, exist_ok=True)
     with _progress(f"exporting at {fs:g} Hz ({method}, {realization})"):
         paths = exporter.write(result.controller, out, fs_hz=fs, method=method, formats=fmts, realization=realization,
@@ -300,9 +413,17 @@ def export(rig, kind, fs, options, method, prewarp_hz, realization, formats, all
 @click.argument("file", type=click.Path(path_type=Path))
 @_handle_errors
 def verify(file: Path) -> None:
-    """Load FILE, validate it, replay an impulse and a chirp, compare with the design."""
+    """Load FILE, validate it, replay an impulse and a chirp, compare with the design.
+
+    A file that cannot be read or is not a valid controller file is bad input (exit 2).
+    """
+    from avis_design import runtime
     from avis_design.export.verify import verify as run_verify
 
+    try:
+        runtime.load(file)
+    except (ValueError, OSError, RecursionError) as exc:
+        raise InputError(_file_message(file, exc)) from exc
     with _progress(f"verifying {file}"):
         report = run_verify(file)
     click.echo(str(report))
@@ -331,7 +452,8 @@ def sweep(rig, params, quantity, out, scheduler, workers, sample, seed, controll
 
     if not params and sample is None:
         raise ValueError("give --param NAME=... (a grid), or --sample N (Monte Carlo over the rig file's spreads)")
-    result = sweep_command(rig, list(params), quantity, out, scheduler=scheduler, workers=workers, sample=sample,
+    r = _load_rig(rig)
+    result = sweep_command(r, list(params), quantity, out, scheduler=scheduler, workers=workers, sample=sample,
                            seed=seed, controller=controller, ties=list(ties), f_hz=f_hz, echo=click.echo)
     if getattr(result, "failed", None) is not None and len(result.failed):
         raise VerdictError(f"{len(result.failed)} point(s) failed; their errors are recorded in {out}")
@@ -355,8 +477,9 @@ def report(rig, controller, out, fs, method, force) -> None:
     """Write a self-contained HTML design report of RIG (and a design) to OUT."""
     from avis_design.report import report_command
 
-    with _progress(f"building the report of {rig}"):
-        report_command(rig, controller, out, fs_hz=fs, method=method, force=force, echo=lambda m: None)
+    r = _load_rig(rig)
+    with _progress(f"building the report of {r.id}"):
+        report_command(r, controller, out, fs_hz=fs, method=method, force=force, echo=lambda m: None)
     click.echo(f"wrote {Path(out) / 'index.html'}")
 
 
@@ -366,12 +489,16 @@ def report(rig, controller, out, fs, method, force) -> None:
 @click.option("--force", is_flag=True, help="Overwrite the files of an earlier run in OUT.")
 @_handle_errors
 def demo(rig: str, out: Path, force: bool) -> None:
-    """The main job on RIG: derive twice and compare, check, design, simulate, export."""
-    from avis_design import designs, rigs, simulation
+    """The main job on RIG: derive twice and compare, check, design, simulate, export.
+
+    The rig's own designs are built (registered for it or named in its rig file), else the
+    generic ones; a design that does not apply to the rig is skipped with its reason.
+    """
+    from avis_design import designs, simulation
     from avis_design.mechanics.model import assert_symbolically_equal
 
     t0 = time.perf_counter()
-    r = rigs.load(rig)
+    r = _load_rig(rig)
     out.mkdir(parents=True, exist_ok=True)
     earlier = sorted(out.glob(f"{r.id}_*"))
     if earlier and not force:
@@ -388,14 +515,19 @@ def demo(rig: str, out: Path, force: bool) -> None:
     (out / f"{r.id}_check.txt").write_text(f"{ctrb}\n\n{obsv}\n", encoding="utf-8")
     click.echo(f"check: controllable={ctrb.controllable} observable={obsv.observable}")
     written = []
-    for kind in designs.available(r.id):
-        result, fs = _build_design(r, kind, None, ())
+    kinds = designs.available(r)
+    for kind in [k for k in kinds if designs.design_source(r, k) != "generic"] or kinds:
+        try:
+            result, fs = _build_design(r, kind, None, ())
+        except designs.DesignNotApplicable as exc:
+            click.echo(f"design {kind}: not applicable: {exc}")
+            continue
         if not result.closed_loop.stable:
             raise VerdictError(f"{kind} design for {r.id} is unstable in closed loop")
-        check = _sampled_data(r.id, result, fs, "tustin", 1)
+        check = _sampled_data(r, result, fs, "tustin", 1)
         with _progress(f"exporting {kind} at {fs:g} Hz"):
             written += list(_write_design(result, out, fs, "tustin", force,
-                                          [check.line(), *_loop_margin_lines(r.id, result)], rig=r).values())
+                                          [check.line(), *_loop_margin_lines(r, result)], rig=r).values())
         click.echo(f"design {kind}: " + ", ".join(f"{k}={v:.4g}" for k, v in result.figures.items() if isinstance(v, float)))
     if r.id == "stage-on-avis":
         with _progress("simulating reaction-force cancellation (exact, 3 periods)"):

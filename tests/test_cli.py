@@ -177,3 +177,326 @@ def test_sweep_monte_carlo_from_the_rig_files_spreads(run, tmp_path):
     assert "tau8" in out.read_text().splitlines()[0]
     bare = run("sweep", "tcn25", "--quantity", "modes", "--scheduler", "serial", "-o", str(tmp_path / "x.csv"))
     assert bare.exit_code == 2 and "--sample N" in bare.output
+
+
+# --------------------------------------------------------------------------------------
+# rig files wherever a rig id is taken; rig-file designs; plug-ins; exit codes
+# --------------------------------------------------------------------------------------
+
+QUIET = '\n[designs.quiet]\nkind = "pid"\noptions = { zeta = 0.4 }\n'
+
+
+def _rig_copy(folder, extra: str = "", rig_id: str = "my-table", name: str = "my_table.toml"):
+    """The built-in tcn25 rig file under another id (so no design is registered for it), plus EXTRA."""
+    from avis_design import rigs
+
+    text = rigs.builtin_path("tcn25").read_text(encoding="utf-8")
+    assert text.count('id = "tcn25"') == 1
+    path = folder / name
+    path.write_text(text.replace('id = "tcn25"', f'id = "{rig_id}"') + extra, encoding="utf-8")
+    return path
+
+
+_DRIVER = """
+import json, sys
+from avis_design.cli import main
+codes = []
+for args in json.loads(sys.argv[1]):
+    print("$ avis-design " + " ".join(args), flush=True)
+    code = main.main(args=args, prog_name="avis-design", standalone_mode=False)
+    codes.append(code or 0)
+print("EXIT CODES " + json.dumps(codes), flush=True)
+"""
+
+
+def test_every_command_takes_a_rig_file_from_an_unrelated_directory(tmp_path):
+    """A copied rig file under a new id, relative paths, cwd = a fresh directory, no PYTHONPATH:
+    one process runs the commands in turn (one import), each exactly as the CLI parses it."""
+    import os
+    import subprocess
+    import sys
+
+    _rig_copy(tmp_path, QUIET)
+    (tmp_path / "driver.py").write_text(_DRIVER, encoding="utf-8")
+    rig = "my_table.toml"
+    commands = [["check", rig], ["derive", rig, "--format", "json"], ["designs", rig],
+                ["design", rig, "--controller", "quiet", "-o", "out"],
+                ["export", rig, "--controller", "quiet", "--formats", "json", "-o", "exp"],
+                ["verify", "exp/my-table_quiet.json"],
+                ["report", rig, "--controller", "quiet", "-o", "rep"],
+                ["sweep", rig, "--param", "k13=19:23:2 N/mm", "--quantity", "modes", "--scheduler", "serial",
+                 "-o", "modes.csv"]]
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["MPLBACKEND"] = "Agg"
+    proc = subprocess.run([sys.executable, "driver.py", json.dumps(commands)], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=900)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, log
+    codes = json.loads(proc.stdout.split("EXIT CODES ", 1)[1])
+    assert codes == [0] * len(commands), log
+    assert "unknown rig" not in log
+    assert "my-table: inputs" in proc.stdout  # check
+    assert json.loads((tmp_path / "out" / "my-table_quiet.json").read_text())["metadata"]["figures"][
+        "rig_file_design"] == {"kind": "pid", "options": {"zeta": 0.4}}
+    assert (tmp_path / "out" / "my-table_quiet_frequency.png").exists()
+    assert "result: PASS" in proc.stdout  # verify of the exported file
+    assert "my-table" in (tmp_path / "rep" / "index.html").read_text(encoding="utf-8")
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "modes.csv").open(encoding="utf-8")))
+    assert {float(r["k13"]) for r in rows} == {19_000.0, 23_000.0} and not any(r["error"] for r in rows)
+
+
+def test_rig_file_designs_survive_the_warm_rig_cache(tmp_path, monkeypatch):
+    from avis_design import designs, rigs
+
+    path = _rig_copy(tmp_path, QUIET)
+    cold = rigs.load(path)
+    monkeypatch.setattr(rigs, "parse", lambda *a, **k: pytest.fail("the second load must come from the cache"))
+    warm = rigs.load(path)
+    assert warm.meta["designs"] == cold.meta["designs"]
+    for rig in (cold, warm):
+        kinds = designs.available(rig)
+        assert kinds[0] == "quiet" and set(designs.generic_kinds()) <= set(kinds)  # no rig-specific designs
+        assert designs.design_source(rig, "quiet") == "rig file"
+        assert designs.design_options(rig, "quiet")["zeta"] == 0.4  # the file's value is the default
+        assert designs.parse_options(rig, "quiet", ["zeta=0.5"]) == {"zeta": 0.5}
+        assert designs.summary(rig, "quiet").startswith("[rig file] pid with zeta=0.4")
+    # an id has no file: the table is the file's, not the rig id's
+    assert "quiet" not in designs.available("my-table")
+
+
+def test_rig_file_design_builds_the_generic_kind_with_the_files_options(tmp_path):
+    from avis_design import designs, rigs
+
+    rig = rigs.load(_rig_copy(tmp_path, QUIET))
+    result = designs.design(rig, "quiet", zeta=0.45)  # a call's option overrides the file's
+    assert result.controller.kind == "quiet" and result.rig == "my-table"
+    assert result.figures["zeta_design"] == 0.45
+    assert result.figures["rig_file_design"] == {"kind": "pid", "options": {"zeta": 0.45}}
+    assert result.closed_loop.stable
+
+
+@pytest.mark.parametrize("extra,field,needle", [
+    ('[designs.quiet]\nkynd = "pid"\n', "designs.quiet.kynd", "expected kind"),
+    ('[designs.quiet]\noptions = { zeta = 0.4 }\n', "designs.quiet.kind", "missing field"),
+    ('[designs.quiet]\nkind = "pdi"\n', "designs.quiet.kind", "did you mean 'pid'"),
+    ('[designs.quiet]\nkind = 3\n', "designs.quiet.kind", "must be a string"),
+    ('[designs.quiet]\nkind = "pid"\noptions = { zeda = 0.4 }\n', "designs.quiet.options.zeda", "did you mean 'zeta'"),
+    ('[designs.quiet]\nkind = "pid"\noptions = { zeta = "high" }\n', "designs.quiet.options.zeta", "expected a number"),
+    ('[designs.quiet]\nkind = "pid"\noptions = { zeta = { a = 1 } }\n', "designs.quiet.options.zeta", "a number, a string"),
+    ('[designs.quiet]\nkind = "pid"\noptions = { sensors = ["sy1", { a = 1 }] }\n', "designs.quiet.options.sensors[1]",
+     "a number, a string"),
+    ('[designs.quiet]\nkind = "pid"\noptions = "zeta=0.4"\n', "designs.quiet.options", "table of option values"),
+    ('[designs]\nquiet = 3\n', "designs.quiet", "must be a table"),
+    ('[designs."2fast"]\nkind = "pid"\n', "designs.2fast", "starts with a letter"),
+])
+def test_rig_file_design_bad_field_names_the_file_and_the_field(run, tmp_path, extra, field, needle):
+    from avis_design import designs, rigs
+
+    path = _rig_copy(tmp_path, "\n" + extra)
+    rig = rigs.load(path)  # the loader keeps the table; the designs module validates it on lookup
+    with pytest.raises(rigs.RigError) as info:
+        designs.available(rig)
+    assert str(path) in str(info.value) and f"'{field}'" in str(info.value) and needle in str(info.value)
+    res = run("designs", str(path))
+    assert res.exit_code == 2 and str(path) in res.output and field in res.output and "Traceback" not in res.output
+
+
+def test_rig_file_design_may_not_shadow_the_rigs_own_design(tmp_path):
+    from avis_design import designs, rigs
+
+    path = _rig_copy(tmp_path, '\n[designs.pid]\nkind = "hinf"\n', rig_id="tcn25")  # tcn25 has its own pid
+    with pytest.raises(rigs.RigError, match=r"designs\.pid'.*already has a design 'pid'"):
+        designs.design_function(rigs.load(path), "hinf")
+
+
+@pytest.fixture()
+def registry(monkeypatch):
+    """The design registries and the plug-in bookkeeping, restored after the test."""
+    import sys
+
+    from avis_design import designs
+
+    designs.available()  # the package's own designs are in before the snapshot
+    saved = {k: dict(v) for k, v in designs.REGISTRY.items()}, dict(designs.GENERIC)
+    monkeypatch.setattr(designs, "_plugins_loaded", set(designs._plugins_loaded))
+    monkeypatch.setattr(designs, "_plugins_scanned", designs._plugins_scanned)
+    modules = set(sys.modules)
+    yield designs
+    designs.REGISTRY.clear()
+    designs.REGISTRY.update(saved[0])
+    designs.GENERIC.clear()
+    designs.GENERIC.update(saved[1])
+    for name in set(sys.modules) - modules:
+        if name.startswith("avis_cli_plugin"):
+            del sys.modules[name]
+
+
+def _fake_entry_points(monkeypatch, *specs):
+    import importlib.metadata as md
+
+    from avis_design import designs
+
+    eps = md.EntryPoints(md.EntryPoint(name, value, designs.ENTRY_POINT_GROUP) for name, value in specs)
+    real = md.entry_points
+
+    def entry_points(**params):
+        return eps if params.get("group") == designs.ENTRY_POINT_GROUP else real(**params)
+
+    monkeypatch.setattr(md, "entry_points", entry_points)
+
+
+def test_entry_points_register_designs(run, registry, tmp_path, monkeypatch):
+    (tmp_path / "avis_cli_plugin_mod.py").write_text(
+        "from avis_design.designs import register\n"
+        "from avis_design.designs.tcn25 import tcn25_pid\n"
+        "register('my-table', 'plugin-pid')(tcn25_pid)\n", encoding="utf-8")
+    (tmp_path / "avis_cli_plugin_fn.py").write_text(
+        "from avis_design.designs import register_generic\n"
+        "def plugin_generic(rig, *, gain: float = 1.0):\n"
+        "    '''A plug-in's generic design.'''\n"
+        "def setup():\n"
+        "    register_generic('plugin-generic')(plugin_generic)\n", encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    _fake_entry_points(monkeypatch, ("by-module", "avis_cli_plugin_mod"), ("by-callable", "avis_cli_plugin_fn:setup"))
+    assert registry.load_plugins() == ["by-module", "by-callable"]
+    assert registry.load_plugins() == []  # each entry point is loaded once
+    from avis_design.designs.tcn25 import tcn25_pid
+
+    assert registry.design_function("my-table", "plugin-pid") is tcn25_pid
+    assert registry.available("my-table")[0] == "plugin-pid" and "plugin-generic" in registry.available("my-table")
+    assert registry.design_source("tcn25", "plugin-generic") == "generic"
+    res = run("designs", str(_rig_copy(tmp_path)))
+    assert res.exit_code == 0, res.output
+    assert "plugin-pid" in res.output and "[generic] A plug-in's generic design." in res.output
+
+
+@pytest.mark.parametrize("value,needle", [("avis_cli_plugin_missing", "ModuleNotFoundError"),
+                                          ("avis_cli_plugin_bad:setup", "ZeroDivisionError")])
+def test_broken_entry_point_is_exit_2_naming_it(run, registry, tmp_path, monkeypatch, value, needle):
+    (tmp_path / "avis_cli_plugin_bad.py").write_text("def setup():\n    1 / 0\n", encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    _fake_entry_points(monkeypatch, ("broken", value))
+    monkeypatch.setattr(registry, "_plugins_scanned", False)
+    res = run("designs", "stage-on-avis")
+    assert res.exit_code == 2, res.output
+    assert f"entry point 'broken = {value}'" in res.output and needle in res.output
+
+
+def _long_name(tmp_path):
+    return tmp_path / ("a" * 5000 + ".toml")
+
+
+@pytest.mark.parametrize("case", ["not-utf8", "deep", "directory", "name-too-long", "missing", "bad-unit"])
+def test_bad_rig_file_is_exit_2_with_the_path(run, tmp_path, case):
+    from avis_design import rigs
+
+    text = rigs.builtin_path("tcn25").read_text(encoding="utf-8")
+    path = tmp_path / "bad.toml"
+    if case == "not-utf8":
+        path.write_bytes(b"\xff\xfe" + text.encode())
+    elif case == "deep":
+        path.write_text(text + "\n[designs.deep]\nkind = " + "[" * 5000 + "]" * 5000 + "\n")
+    elif case == "directory":
+        path.mkdir()
+    elif case == "name-too-long":
+        path = _long_name(tmp_path)
+    elif case == "bad-unit":
+        path.write_text(text.replace('unit = "N/mm"', 'unit = "kg"', 1))
+    res = run("check", str(path))
+    assert res.exit_code == 2, res.output
+    assert str(path) in res.output and "Traceback" not in res.output and "internal error" not in res.output
+
+
+@pytest.mark.parametrize("case", ["not-json", "deep", "not-utf8", "directory", "name-too-long", "newer-version"])
+def test_bad_controller_file_is_exit_2_with_the_path(run, tmp_path, case):
+    import control
+
+    from avis_design import export
+    from avis_design.controller import Controller, Signal
+
+    path = tmp_path / "c.json"
+    lag = Controller(control.ss([[-10.0]], [[1.0]], [[10.0]], [[0.0]]), "lag", "some-rig", (Signal("y", "m"),),
+                     (Signal("u", "N"),))
+    export.write_json(lag, path, fs_hz=1000.0)
+    assert run("verify", str(path)).exit_code == 0
+    if case == "not-json":
+        path.write_text("{", encoding="utf-8")
+    elif case == "deep":
+        path.write_text("[" * 100_000 + "]" * 100_000, encoding="utf-8")
+    elif case == "not-utf8":
+        path.write_bytes(b"\xff" + path.read_bytes())
+    elif case == "directory":
+        path = tmp_path / "dir.json"
+        path.mkdir()
+    elif case == "name-too-long":
+        path = tmp_path / ("c" * 5000 + ".json")
+    else:
+        doc = json.loads(path.read_text())
+        doc["format_version"] = 99
+        path.write_text(json.dumps(doc))
+    res = run("verify", str(path))
+    assert res.exit_code == 2, res.output
+    assert str(path) in res.output and "Traceback" not in res.output
+
+
+def _failing_design(exc):
+    def design(rig, *, zeta: float = 1.0):
+        """Raises; for the exit-code tests."""
+        if exc == "scipy":  # a ValueError raised inside the library: a numerical failure
+            import numpy as np
+            import scipy.linalg
+
+            scipy.linalg.solve(np.eye(2), np.ones(3))
+        raise exc
+
+    return design
+
+
+@pytest.mark.parametrize("exc,code,needle", [
+    (ZeroDivisionError("division by zero"), 3, "internal error: ZeroDivisionError"),
+    (RecursionError("maximum recursion depth exceeded"), 3, "internal error: RecursionError"),
+    (KeyError("x1"), 3, "internal error: KeyError"),
+    ("synthesis", 1, "failed: SynthesisError"),
+    ("linalg", 1, "failed: LinAlgError"),
+    ("not-applicable", 2, "error: the rig has no collocated pairs"),
+    (ValueError("zeta must be in (0, 5], got 7"), 2, "error: zeta must be in (0, 5]"),
+    ("scipy", 1, "failed: DesignFailure: test-failing on stage-on-avis: ValueError in scipy."),
+    ("synthesis-input", 2, "error: nmeas must be"),
+])
+def test_exit_codes_of_failures_inside_a_design(run, registry, tmp_path, exc, code, needle):
+    import numpy as np
+
+    from avis_design.synthesis.hinfinity import SynthesisError, SynthesisInputError
+
+    exc = {"synthesis": SynthesisError("no controller with gamma < 1e6"),
+           "synthesis-input": SynthesisInputError("nmeas must be a positive count, got 0"),
+           "linalg": np.linalg.LinAlgError("Singular matrix"),
+           "not-applicable": registry.DesignNotApplicable("the rig has no collocated pairs")}.get(exc, exc)
+    registry.register("stage-on-avis", "test-failing")(_failing_design(exc))
+    res = run("design", "stage-on-avis", "--controller", "test-failing", "-o", str(tmp_path / "o"))
+    assert res.exit_code == code, res.output
+    assert needle in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_design_option_of_the_wrong_type_is_refused(run, tmp_path):
+    res = run("design", "stage-on-avis", "--controller", "skyhook", "-O", "zeta=high", "-o", str(tmp_path / "o"))
+    assert res.exit_code == 2 and "design option 'zeta'" in res.output and "expected a number" in res.output
+
+
+def test_own_derivation_needs_trust_derivation(run, tmp_path):
+    from pathlib import Path
+
+    import derivations.tcn25
+
+    (tmp_path / "avis_cli_own_derivation.py").write_text(Path(derivations.tcn25.__file__).read_text(), encoding="utf-8")
+    path = _rig_copy(tmp_path, name="own.toml")
+    path.write_text(path.read_text().replace('derivation = "derivations.tcn25"',
+                                             'derivation = "avis_cli_own_derivation"'))
+    refused = run("designs", str(path))
+    assert refused.exit_code == 2 and str(path) in refused.output and "--trust-derivation" in refused.output
+    trusted = run("--trust-derivation", "designs", str(path))
+    assert trusted.exit_code == 0, trusted.output
+    assert trusted.output.startswith("my-table")

@@ -264,7 +264,10 @@ def test_pid_bad_input(rig, kane):
 def test_designs_registered_and_exported(hinf, pid, kane, tmp_path):
     from avis_design import designs, export
 
-    assert designs.available("iss-rack") == ["hinf-sf", "pid"]
+    from avis_design.designs.base import REGISTRY
+
+    assert sorted(REGISTRY["iss-rack"]) == ["hinf-sf", "pid"]  # the rig's own; generic kinds come after them
+    assert designs.available("iss-rack")[:2] == ["hinf-sf", "pid"]
     plant_outputs = set(kane.output_names())
     for res in (hinf, pid):
         assert set(res.controller.input_names) <= plant_outputs

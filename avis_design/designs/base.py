@@ -1,9 +1,12 @@
-"""What a ready design returns, and the registry the CLI reads.
+"""What a ready design returns, and the registries the CLI reads.
 
-A design is a function ``(rig, **options) -> DesignResult`` registered for a rig id and a
-controller kind with :func:`register`.  Each rig's designs live in their own module of
-this package (``avis_design/designs/<rig>.py``, more modules per rig allowed); the
-package imports them all on first use.
+A design is a function ``(rig, **options) -> DesignResult``; its keyword parameters after
+the rig are its options.  It is registered for a rig id and a controller kind with
+:func:`register` (:data:`REGISTRY`), or for every rig with :func:`register_generic`
+(:data:`GENERIC`).  Each rig's designs live in their own module of this package
+(``avis_design/designs/<rig>.py``, more modules per rig allowed); the package imports them
+all on first use, and the look-up order (rig-specific, rig file, generic) is
+:mod:`avis_design.designs`'.
 """
 
 from __future__ import annotations
