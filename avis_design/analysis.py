@@ -65,7 +65,7 @@ Conventions
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Sequence
 
 import numpy as np
 import scipy.linalg as sla
@@ -549,3 +549,82 @@ def _analyse_pair(A, B, other, dt, tol, weak) -> dict:
     return dict(n_states=n, rank=n - hidden_states, staircase_rank=staircase_rank,
                 krylov_rank=_krylov_rank(A, B), modes=modes,
                 gramian=gram, tol=tol, weak=float(weak), dt=dt, state_scaling=d)
+
+
+# --------------------------------------------------------------------------- mechanical modes
+
+
+def dominant_coordinates(A, M, coordinates: Sequence[str], modes: Sequence[ModeInfo]) -> list[str]:
+    """The coordinate that carries most of each mode's kinetic energy, by mode.
+
+    ``A`` is a state matrix whose first ``n = len(coordinates)`` states are the coordinates q
+    and the next ``n`` their rates (the layout of :meth:`MechanicalModel.state_space_arrays`),
+    ``M`` the n x n mass matrix.  For each mode the right eigenvector of ``A`` nearest to its
+    eigenvalue gives the rate part ``v``; the share of coordinate ``i`` is
+    ``Re(conj(v_i) (M v)_i) / Re(v^H M v)`` (kinetic energy, so metres and radians compare).
+    A mode that is not mechanical (e.g. a filter state) gets ``"-"``.
+    """
+    A = np.asarray(A, dtype=float)
+    M = np.asarray(M, dtype=float)
+    n = len(coordinates)
+    if A.shape[0] < 2 * n or M.shape != (n, n):
+        raise ValueError(f"dominant_coordinates: A ({A.shape}) must start with {n} positions and {n} rates, "
+                         f"M must be {n} x {n}")
+    lam, vec = np.linalg.eig(A)
+    names = []
+    for mode in modes:
+        k = int(np.argmin(np.abs(lam - mode.eigenvalue)))
+        v = vec[n:2 * n, k]
+        energy = np.real(np.conj(v) * (M @ v))
+        total = float(np.sum(energy))
+        if not np.isfinite(total) or total <= 1e-12 * float(np.sum(np.abs(vec[:, k]) ** 2)):
+            names.append("-")
+            continue
+        names.append(coordinates[int(np.argmax(energy))])
+    return names
+
+
+@dataclass(frozen=True)
+class ModeVerdict:
+    """The check verdict with a rig's declared uncontrolled (or unobserved) modes accepted.
+
+    ``hidden``: (kind, dominant coordinate, frequency in Hz) per hidden mode; ``accepted`` the
+    ones whose coordinate the rig declares as meant to stay uncontrolled; ``unexpected`` the
+    rest; ``declared_but_reached`` the declared coordinates whose modes are in fact reached.
+    """
+
+    hidden: tuple[tuple[str, str, float], ...]
+    accepted: tuple[tuple[str, str, float], ...]
+    unexpected: tuple[tuple[str, str, float], ...]
+    declared_but_reached: tuple[str, ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.unexpected
+
+    def lines(self) -> list[str]:
+        out = []
+        for kind, coord, f in self.accepted:
+            out.append(f"  {kind} mode at {f:.4g} Hz ({coord}): declared uncontrolled by the rig, accepted")
+        for kind, coord, f in self.unexpected:
+            out.append(f"  {kind} mode at {f:.4g} Hz ({coord}): NOT declared; declare it in [rig] uncontrolled "
+                       "if it is meant to stay passive, or add an actuator/sensor that reaches it")
+        for coord in self.declared_but_reached:
+            out.append(f"  declared uncontrolled '{coord}', but every mode dominated by it is reached")
+        return out
+
+
+def mode_verdict(ctrb: ControllabilityReport, obsv: ObservabilityReport, names_c: Sequence[str],
+                 names_o: Sequence[str], declared: Sequence[str] = ()) -> ModeVerdict:
+    """Classify the hidden modes of a controllability and an observability report (modes named
+    by :func:`dominant_coordinates`) against the coordinates a rig declares uncontrolled."""
+    hidden = []
+    for report, names, kind in ((ctrb, names_c, "uncontrollable"), (obsv, names_o, "unobservable")):
+        for mode, name in zip(report.modes, names):
+            if mode.hidden:
+                hidden.append((kind, name, float(mode.freq_hz)))
+    declared = tuple(declared)
+    accepted = tuple(h for h in hidden if h[1] in declared)
+    unexpected = tuple(h for h in hidden if h[1] not in declared)
+    reached = tuple(c for c in declared if c not in {h[1] for h in hidden})
+    return ModeVerdict(tuple(hidden), accepted, unexpected, reached)

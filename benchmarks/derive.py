@@ -18,8 +18,15 @@ model container and the caches, which run after it) and on sympy, so
 ``--baseline-json FILE`` stores them under a hash of exactly those sources (see
 :func:`baseline_key`) and reuses them while it matches; our side is always measured afresh.
 
+Declarative rigs (``--declarative``): the generic derivations of a rig file
+(:mod:`avis_design.mechanics.topology`: reading the tables and deriving, Kane and direct)
+next to the hand-written derivation of the same rig, fresh processes, best of ``--repeat``;
+and the growth of the generic derivation with the number of isolators of a payload on
+N isolators (N = 4, 8, 16, 32; each isolator its own three stiffness and damping
+parameters, four actuators and four geophones), with the log-log slope per doubling.
+
 Run: ``.venv/bin/python benchmarks/derive.py [--baseline-timeout 120] [--rigs a,b]
-[--baseline-json out/derive_baseline.json]``.
+[--baseline-json out/derive_baseline.json]``, or ``... --declarative``.
 """
 
 from __future__ import annotations
@@ -197,8 +204,97 @@ def _load_json(path: Path | None) -> dict:
     return data
 
 
+DECLARATIVE = Path(__file__).resolve().parents[1] / "avis_design" / "rigs" / "declarative"
+
+
+def _declarative_worker(data: dict, name: str, method: str, queue) -> None:
+    from avis_design.mechanics import topology
+
+    import sympy  # noqa: F401  (imports are not timed, as for the hand-written modules)
+    import sympy.physics.mechanics  # noqa: F401
+
+    from avis_design.units import registry
+
+    registry()  # pint's unit registry: loaded by every rig-file load anyway, not part of deriving
+
+    t0 = time.perf_counter()
+    topo, _ = topology.read(data, f"{name}.toml", name, list(data.get("parameters", {})))
+    topology.METHOD_FUNCTIONS[method](topo)
+    queue.put(time.perf_counter() - t0)
+
+
+def declarative_time(data: dict, name: str, method: str, repeat: int) -> float:
+    """Best of ``repeat`` fresh processes: read the tables and derive by ``method``."""
+    ctx = mp.get_context("spawn")
+    best = float("inf")
+    for _ in range(max(repeat, 1)):
+        queue = ctx.Queue()
+        proc = ctx.Process(target=_declarative_worker, args=(data, name, method, queue))
+        proc.start()
+        proc.join()
+        if not queue.empty():
+            best = min(best, queue.get())
+    return best
+
+
+def isolator_ring(n: int) -> dict:
+    """A 100 kg payload on ``n`` three-axis isolators on a circle of 0.5 m, 0.1 m below the CoM,
+    each with its own parameters; four vertical actuators and four vertical geophones."""
+    import math
+
+    params = {"m": 100.0, "I": 5.0}
+    tables = {"bodies": [{"name": "payload", "mass": "m", "inertia": ["I", "I", "I"]}], "isolators": [],
+              "actuators": [], "sensors": []}
+    for i in range(n):
+        a = 2 * math.pi * i / n
+        x, y = round(0.5 * math.cos(a), 6), round(0.5 * math.sin(a), 6)
+        for ax in "xyz":
+            params[f"k{ax}{i}"], params[f"c{ax}{i}"] = 1e5, 50.0
+        tables["isolators"].append({"name": f"iso{i}", "body": "payload", "at": [x, y, -0.1],
+                                    "stiffness": [f"k{ax}{i}" for ax in "xyz"],
+                                    "damping": [f"c{ax}{i}" for ax in "xyz"]})
+    for j in range(4):
+        a = 2 * math.pi * j / 4 + 0.3
+        at = [round(0.4 * math.cos(a), 6), round(0.4 * math.sin(a), 6), -0.1]
+        tables["actuators"].append({"name": f"u{j}", "body": "payload", "at": at, "direction": [0, 0, 1]})
+        tables["sensors"].append({"name": f"g{j}", "kind": "velocity", "body": "payload", "at": at,
+                                  "direction": [0, 0, 1]})
+    tables["parameters"] = {k: {"value": v, "unit": "", "source": "assumed: benchmark"} for k, v in params.items()}
+    return tables
+
+
+def declarative_main(repeat: int) -> None:
+    import tomllib
+
+    print(f"{'rig':16s} {'method':7s} {'hand-written [s]':>17s} {'rig file [s]':>13s} {'ratio':>6s}")
+    for path in sorted(DECLARATIVE.glob("*.toml")):
+        data = tomllib.loads(path.read_text())
+        rig = rigs.load(data["rig"]["id"])
+        for method in ("kane", "newton"):
+            hand = derivation_time(rig.derivation, method, repeat)
+            generic = declarative_time(data, rig.id, "newton" if method == "newton" else "kane", repeat)
+            print(f"{rig.id:16s} {method:7s} {hand:17.3f} {generic:13.3f} {generic / hand:6.2f}", flush=True)
+    print(f"\n{'isolators':>9s} {'kane [s]':>9s} {'slope':>6s} {'direct [s]':>11s} {'slope':>6s}")
+    import math
+
+    last = {}
+    for n in (4, 8, 16, 32):
+        data = isolator_ring(n)
+        row = [f"{n:9d}"]
+        for method in ("kane", "newton"):
+            t = declarative_time(data, f"ring{n}", method, repeat)
+            slope = f"{math.log2(t / last[method]):6.2f}" if method in last else f"{'-':>6s}"
+            last[method] = t
+            row += [f"{t:9.3f}" if method == "kane" else f"{t:11.3f}", slope]
+        print(" ".join(row), flush=True)
+    print("slope = log2(time ratio) per doubling of the isolators: 1 linear, 2 quadratic")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--declarative", action="store_true",
+                    help="compare the declarative rig files with their hand-written derivations and time "
+                         "4..32 isolators")
     ap.add_argument("--baseline-timeout", type=float, default=600.0)
     ap.add_argument("--rigs", default=",".join(rigs.names()))
     ap.add_argument("--repeat", type=int, default=3, help="best of N for the derivations and for ours")
@@ -207,6 +303,9 @@ def main() -> None:
     ap.add_argument("--baseline-json", type=Path, default=None,
                     help="store baseline timings here and reuse them while the derivation's fingerprint matches")
     args = ap.parse_args()
+    if args.declarative:
+        declarative_main(args.repeat)
+        return
     stored = _load_json(args.baseline_json)
     print(f"{'rig':20s} {'derivation [s] per method':34s} {'linearise: ours [s]':>20s} {'KanesMethod.linearize [s]':>26s} {'ratio':>7s}")
     total, per_rig = 0.0, {}

@@ -64,7 +64,7 @@ def test_first_rig_modes_and_rank():
     B = kane.numeric().B
     assert np.linalg.matrix_rank(B) == 3
     assert np.allclose(B[[0, 1, 5]], 0)  # no force in x, y, no yaw moment
-    assert rig.meta["uncontrolled"] == ["x", "y", "psi"]
+    assert rig.meta["uncontrolled"] == ["psi"]
     assert rig.parameters["G_geo"].unit == "V/(m/s)" and rig.parameters["k_vc"].unit == "N/A"
 
 

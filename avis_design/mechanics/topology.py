@@ -840,28 +840,57 @@ def _carrier_rotation(topo, name, qs, rot):
     return rot([qs[b.name].get(d, 0) for d in _ROT])
 
 
+class _Sum:
+    """A matrix accumulated as lists of terms per entry, added once at the end: repeated
+    ``K += k g^T g`` on sympy matrices re-flattens every growing sum (quadratic in the
+    number of elements); collecting terms keeps the assembly linear."""
+
+    def __init__(self, rows: int, cols: int):
+        self.shape, self.terms = (rows, cols), {}
+
+    def rank_one(self, c, left: sp.Matrix, right: sp.Matrix) -> None:
+        """Add ``c * left^T right`` (rows 1 x rows, 1 x cols), touching only non-zero entries."""
+        if c == 0:
+            return
+        li = [(i, e) for i, e in enumerate(left) if e != 0]
+        ri = [(j, e) for j, e in enumerate(right) if e != 0]
+        for i, a in li:
+            for j, b in ri:
+                self.terms.setdefault((i, j), []).append(c * a * b)
+
+    def add(self, m: sp.Matrix) -> None:
+        for (i, j), e in m.todok().items():
+            self.terms.setdefault((i, j), []).append(e)
+
+    def matrix(self) -> sp.Matrix:
+        out = sp.zeros(*self.shape)
+        for (i, j), terms in self.terms.items():
+            out[i, j] = sp.expand(sp.Add(*terms))
+        return out
+
+
 def assemble_direct(topo: Topology):
     """The linear matrices by the direct quadratic-form assembly (module docstring)."""
     from avis_design.mechanics.linearize import LinearMatrices
 
     L = _Linear(topo)
     n, nf = L.n, L.nf
-    M, K, D = sp.zeros(n, n), sp.zeros(n, n), sp.zeros(n, n)
-    K0, D0 = sp.zeros(n, nf), sp.zeros(n, nf)
+    M, K, D = _Sum(n, n), _Sum(n, n), _Sum(n, n)
+    K0, D0 = _Sum(n, nf), _Sum(n, nf)
     for b in topo.bodies:
         Jt, _ = L.point(b.name, b.com)
-        M += b.mass * Jt.T * Jt
+        for row in range(3):
+            M.rank_one(b.mass, Jt[row, :], Jt[row, :])
         if b.inertia is not None:
             Jr, _ = L.rotation(b.name)
-            M += Jr.T * b.inertia * Jr
+            M.add(Jr.T * b.inertia * Jr)
 
     def spring(g: sp.Matrix, g0: sp.Matrix, k, c):
-        nonlocal K, D, K0, D0
-        K += k * g.T * g
-        D += c * g.T * g
+        K.rank_one(k, g, g)
+        D.rank_one(c, g, g)
         if nf:
-            K0 -= k * g.T * g0
-            D0 -= c * g.T * g0
+            K0.rank_one(-k, g, g0)
+            D0.rank_one(-c, g, g0)
 
     for iso in topo.isolators:
         dq, d0 = _rows_pair(L.point(iso.body, iso.at), L.point(iso.to, iso.at))
@@ -885,8 +914,8 @@ def assemble_direct(topo: Topology):
             g = a.direction.T * _rows_pair(L.rotation(a.body), L.rotation(a.reacts_on))[0]
         B[:, col] = a.gain * g.T
     if topo.gravity is not None:
-        K += _gravity_stiffness(topo)
-    return LinearMatrices(M=_expand(M), D=_expand(D), K=_expand(K), B=_expand(B), K0=_expand(K0), D0=_expand(D0))
+        K.add(_gravity_stiffness(topo))
+    return LinearMatrices(M=M.matrix(), D=D.matrix(), K=K.matrix(), B=_expand(B), K0=K0.matrix(), D0=D0.matrix())
 
 
 def _plain_coordinates(topo: Topology):
@@ -1016,9 +1045,9 @@ def kane_equations(topo: Topology):
     floor_rates = {c.diff(t): v for c, v in zip(fq, fu)}
     fmap = dict(zip(topo.floor_moves, fq))
     floor = _chain(me, "floor", N, [fmap.get(r) for r in _ROT])
-    floor.set_ang_vel(N, floor.ang_vel_in(N).subs(floor_rates))
+    floor.set_ang_vel(N, floor.ang_vel_in(N).xreplace(floor_rates))
     floor_ref = origin.locatenew("floor_ref", sum((fmap.get(d, 0) * getattr(N, d) for d in "xyz"), 0 * N.x))
-    floor_ref.set_vel(N, floor_ref.pos_from(origin).dt(N).subs(floor_rates))
+    floor_ref.set_vel(N, floor_ref.pos_from(origin).dt(N).xreplace(floor_rates))
 
     q, u, frames, refs, rest = [], [], {FLOOR: floor}, {FLOOR: (floor_ref, sp.zeros(3, 1))}, {}
     qdot_to_u = {}
@@ -1035,9 +1064,9 @@ def kane_equations(topo: Topology):
             continue
         m = rest[b.name]
         frame = _chain(me, f"B_{b.name}", N, [m.get(r) for r in _ROT])
-        frame.set_ang_vel(N, frame.ang_vel_in(N).subs(qdot_to_u))
+        frame.set_ang_vel(N, frame.ang_vel_in(N).xreplace(qdot_to_u))
         com = origin.locatenew(f"com_{b.name}", _vec(N, b.com) + sum((m.get(d, 0) * getattr(N, d) for d in "xyz"), 0 * N.x))
-        com.set_vel(N, com.pos_from(origin).dt(N).subs(qdot_to_u))
+        com.set_vel(N, com.pos_from(origin).dt(N).xreplace(qdot_to_u))
         frames[b.name], refs[b.name] = frame, (com, b.com)
     for b in topo.bodies:  # guided bodies, after their carriers (a carrier may itself be guided: resolved in order)
         if b.guide is None:
@@ -1051,7 +1080,7 @@ def kane_equations(topo: Topology):
             # absolute coordinate: displacement of the body along `axis` from its rest position
             s = (s + g.axis.dot(g.at) - _vec(N, g.axis).dot(base.pos_from(origin))) / _vec(N, g.axis).dot(d)
         com = base.locatenew(f"com_{b.name}", s * d)
-        com.set_vel(N, com.pos_from(origin).dt(N).subs(qdot_to_u).subs(floor_rates))
+        com.set_vel(N, com.pos_from(origin).dt(N).xreplace(qdot_to_u).xreplace(floor_rates))
         frames[b.name], refs[b.name] = carrier_frame, (com, g.at)
         rest[b.name]["__slide"] = (s, base, d)
 
@@ -1064,11 +1093,18 @@ def kane_equations(topo: Topology):
             dyadic = me.inertia(frames[b.name], J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[1, 2], J[2, 0])
             bodies_me.append(me.RigidBody(f"body_{b.name}", com, frames[b.name], b.mass, (dyadic, com)))
 
+    points: dict = {}
+
     def pt(name, p, label):
-        return _point(me, label, name, p, frames, refs, N, floor_rates)
+        """The point of ``name`` at ``p`` at rest; one Point per (body, position), shared by the
+        elements attached there (joints carry a strut, its actuator and a sensor)."""
+        key = (name, tuple(p))
+        if key not in points:
+            points[key] = _point(me, label, name, p, frames, refs, N, floor_rates)
+        return points[key]
 
     def vel(P):
-        return P.vel(N).subs(floor_rates)
+        return P.vel(N).xreplace(floor_rates)
 
     loads = []
 
@@ -1089,7 +1125,7 @@ def kane_equations(topo: Topology):
             A, Bf = frames[iso.body], frames[iso.to]
             # relative rotation vector: (1/2) sum_i b_i x a_i = sin(angle) n for a rotation of A from B
             rel = (Bf.x.cross(A.x) + Bf.y.cross(A.y) + Bf.z.cross(A.z)) / 2
-            w = (A.ang_vel_in(N) - Bf.ang_vel_in(N)).subs(floor_rates)
+            w = (A.ang_vel_in(N) - Bf.ang_vel_in(N)).xreplace(floor_rates)
             torque = 0 * N.x
             for e, kr, cr in zip(iso.axes, iso.kr, iso.cr):
                 ev = _vec(N, e)
@@ -1176,15 +1212,15 @@ def kane_equations(topo: Topology):
             elif s.kind in ("velocity", "relative_velocity"):
                 y = s.gain * v.dot(d)
             else:
-                a = v.dt(N).subs(qdot_to_u).subs(acc_map).subs(floor_rates).subs(facc)
+                a = v.dt(N).xreplace(qdot_to_u).xreplace(acc_map).xreplace(floor_rates).xreplace(facc)
                 y = s.gain * a.dot(d)
-        y = sp.sympify(y).subs(qdot_to_u).subs(floor_rates)
+        y = sp.sympify(y).xreplace(qdot_to_u).xreplace(floor_rates)
         grads = {"Cq": q, "Cv": u, "C0q": fq, "C0v": fu}
         for key, syms in grads.items():
-            rows[key] = sp.Matrix([[sp.expand(sp.diff(y, x).subs(at_rest)) for x in syms]]) if syms else None
+            rows[key] = _gradient_at_rest(y, syms, at_rest) if syms else None
         if s.kind == "acceleration":
-            rows["Ca"] = sp.Matrix([[sp.expand(sp.diff(y, a).subs(at_rest)) for a in acc_syms]])
-            if fa_syms and any(sp.diff(y, a) != 0 for a in fa_syms):
+            rows["Ca"] = _gradient_at_rest(y, acc_syms, at_rest)
+            if fa_syms and any(e != 0 for e in _gradient_at_rest(y, fa_syms, at_rest)):
                 raise TopologyError(f"{topo.name}: sensor '{s.name}' reads the floor acceleration")
         if rows["Cq"] is None:
             rows["Cq"] = sp.zeros(1, 0)
@@ -1192,12 +1228,24 @@ def kane_equations(topo: Topology):
     return lin, tuple(sensors)
 
 
+def _gradient_at_rest(y: sp.Expr, variables: Sequence, rest: dict) -> sp.Matrix:
+    """1 x len(variables) row of dy/dx at rest.  Every other variable is put to zero before the
+    derivative (xreplace), so the exact expression collapses first: much cheaper than
+    differentiating the full expression and substituting afterwards."""
+    row = []
+    for x in variables:
+        yx = y.xreplace({v: 0 for v in rest if v != x})
+        row.append(sp.expand(sp.diff(yx, x).xreplace({x: 0})))
+    return sp.Matrix([row])
+
+
 def _check_rest(eqs: sp.Matrix, topo: Topology, functions, derivatives) -> None:
     """Rest (every coordinate, rate and input zero) must be an equilibrium."""
     from avis_design.mechanics.linearize import EquilibriumError
 
     rest = sp.Matrix(eqs).xreplace({d: 0 for d in derivatives}).xreplace({f: 0 for f in functions})
-    residual = [sp.simplify(r) for r in rest]
+    residual = [sp.expand(r) for r in rest]
+    residual = [sp.simplify(r) if r != 0 else r for r in residual]  # simplify only what expand left
     if any(r != 0 for r in residual):
         raise EquilibriumError(f"{topo.name}: rest is not an equilibrium (residual {residual}); with gravity, the "
                                "support body's CoM must lie under the weight it carries")
@@ -1213,7 +1261,7 @@ def _point(me, label: str, name: str, p: sp.Matrix, frames, refs, N, floor_rates
     P = ref.locatenew(label, _vec(frames[name], p - ref_rest))
     P.v2pt_theory(ref, N, frames[name])
     if floor_rates:
-        P.set_vel(N, P.vel(N).subs(floor_rates))
+        P.set_vel(N, P.vel(N).xreplace(floor_rates))
     return P
 
 
