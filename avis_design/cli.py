@@ -266,8 +266,32 @@ def check(rig: str) -> None:
     click.echo(str(ctrb))
     click.echo("")
     click.echo(str(obsv))
-    if not (ctrb.controllable and obsv.observable):
+    verdict = _mode_verdict(r, model, ctrb, obsv)
+    if verdict.hidden or verdict.declared_but_reached:
+        click.echo("")
+        click.echo("modes by dominant coordinate:")
+        for line in verdict.lines():
+            click.echo(line)
+    if not verdict.ok:
         raise VerdictError(f"{r.id}: not controllable and observable from the actuators and sensors")
+
+
+def _mode_verdict(r, snap, ctrb, obsv):
+    """Hidden modes named by their dominant coordinate, the rig's ``[rig] uncontrolled`` accepted."""
+    from avis_design.analysis import dominant_coordinates, mode_verdict
+
+    declared = r.meta.get("uncontrolled", [])
+    if not (isinstance(declared, list) and all(isinstance(c, str) for c in declared)):
+        raise ValueError(f"{r.path}: field 'rig.uncontrolled' must be a list of coordinate names")
+    unknown = [c for c in declared if c not in snap.coordinates]
+    if unknown:
+        raise ValueError(f"{r.path}: field 'rig.uncontrolled' names {unknown}, not coordinates of the rig "
+                         f"{list(snap.coordinates)}")
+    arr = snap.state_space_arrays(outputs=list(snap.measurements), floor=None)
+    M = snap.numbers.M
+    names_c = dominant_coordinates(arr.A, M, snap.coordinates, ctrb.modes)
+    names_o = dominant_coordinates(arr.A, M, snap.coordinates, obsv.modes)
+    return mode_verdict(ctrb, obsv, names_c, names_o, declared)
 
 
 def _sampled_data(r, result, fs: float, method: str, delay: int, allow_unstable: str | None = None):
@@ -483,8 +507,14 @@ def report(rig, controller, out, fs, method, force) -> None:
     click.echo(f"wrote {Path(out) / 'index.html'}")
 
 
+def _default_rig() -> str:
+    from avis_design.rigs import DEFAULT_RIG
+
+    return DEFAULT_RIG  # the package constant, read when demo runs (keeps the CLI import light)
+
+
 @main.command()
-@click.argument("rig", default="stage-on-avis")
+@click.argument("rig", default=_default_rig)
 @click.option("-o", "--out", "out", type=click.Path(path_type=Path), default=Path("out"), show_default=True)
 @click.option("--force", is_flag=True, help="Overwrite the files of an earlier run in OUT.")
 @_handle_errors
@@ -492,9 +522,11 @@ def demo(rig: str, out: Path, force: bool) -> None:
     """The main job on RIG: derive twice and compare, check, design, simulate, export.
 
     The rig's own designs are built (registered for it or named in its rig file), else the
-    generic ones; a design that does not apply to the rig is skipped with its reason.
+    generic ones; a design that does not apply to the rig is skipped with its reason.  Then
+    the rig's demo extras run (scenarios registered with the rig's designs, e.g. seed 000's
+    reaction-force cancellation).  RIG defaults to avis_design.rigs.DEFAULT_RIG.
     """
-    from avis_design import designs, simulation
+    from avis_design import designs
     from avis_design.mechanics.model import assert_symbolically_equal
 
     t0 = time.perf_counter()
@@ -529,26 +561,15 @@ def demo(rig: str, out: Path, force: bool) -> None:
             written += list(_write_design(result, out, fs, "tustin", force,
                                           [check.line(), *_loop_margin_lines(r, result)], rig=r).values())
         click.echo(f"design {kind}: " + ", ".join(f"{k}={v:.4g}" for k, v in result.figures.items() if isinstance(v, float)))
-    if r.id == "stage-on-avis":
-        with _progress("simulating reaction-force cancellation (exact, 3 periods)"):
-            sim = simulation.reaction_force_cancellation(r)
-        (out / f"{r.id}_cancellation.txt").write_text(sim.summary() + "\n", encoding="utf-8")
-        click.echo("reaction-force cancellation (RMS payload acceleration, stage motion only):")
-        click.echo(sim.summary())
-        with _progress("plotting transmissibility and compliance"):
-            _plot_frequency(r, kane, out / f"{r.id}_frequency.png")
+    from avis_design.designs.base import demo_extras
+
+    for extra in demo_extras(r.id):  # registered by the rig's design modules (loaded by available())
+        doc = (extra.__doc__ or "").strip().splitlines()
+        with _progress(doc[0].rstrip(".") if doc else f"demo extra {extra.__name__}"):
+            lines = list(extra(r, kane, out) or ())
+        for line in lines:
+            click.echo(line)
     click.echo(f"demo finished in {time.perf_counter() - t0:.1f} s; files in {out}/")
-
-
-def _plot_frequency(r, model, path: Path) -> None:
-    import numpy as np
-
-    from avis_design.controllers import skyhook
-    from avis_design.frequency import frequency_curves, plot_curves
-
-    f = np.logspace(0, 3, 400)
-    sky = skyhook(model, axes=("x1", "z1", "theta"), actuators=("F_x", "F_z", "M"))
-    plot_curves(f, frequency_curves(model, f), frequency_curves(model, f, [sky]), path)
 
 
 if __name__ == "__main__":  # pragma: no cover

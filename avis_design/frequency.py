@@ -1,9 +1,11 @@
 """Transmissibility and compliance of a rig, open and closed loop (seed 000 Fig. 1 style).
 
 Transmissibility: floor motion -> payload motion (m/m, rad/rad), computed as the
-velocity ratio x1_dot / x0_dot with the floor entering as velocity (the ratio is the
-same as displacement/displacement and stays proper with accelerometer feedback).
-Compliance: actuator force -> payload displacement (m/N).  python-control's
+velocity ratio q_dot / q0_dot (payload coordinate over floor input) with the floor
+entering as velocity (the ratio is the same as displacement/displacement and stays
+proper with accelerometer feedback).  Compliance: actuator force -> payload displacement
+(m/N).  Generic: the floor -> payload pairs come from the model (:func:`floor_pairs`) or
+from the rig's derivation module (hook :data:`PAIRS_HOOK`), never from names here.  python-control's
 frequency_response does the evaluation (:func:`response`: in the caller's frequency order,
 python-control sorts the grid it is given).
 """
@@ -18,6 +20,34 @@ import numpy as np
 from avis_design.closed_loop import close_loop
 from avis_design.controller import Controller
 from avis_design.mechanics.model import MechanicalModel
+
+
+#: Derivation-module hook: default ``((floor input, coordinate), ...)`` transmissibility pairs.
+PAIRS_HOOK = "TRANSMISSIBILITY_PAIRS"
+
+
+def floor_pairs(model: MechanicalModel, derivation=None) -> tuple[tuple[str, str], ...]:
+    """Default floor -> payload pairs of ``model``.
+
+    ``derivation`` (the rig's derivation module, optional) may declare them as
+    :data:`PAIRS_HOOK`; the declared pairs that are (floor input, coordinate) of the model
+    are kept.  Otherwise (or if none is kept) each floor input is paired with the
+    coordinate it drives most through K0 and D0, relative to that coordinate's other floor
+    inputs (row-normalised, so N and N m entries are not compared): the coordinate of the
+    same axis.  A model without floor inputs has no pairs.
+    """
+    if not model.floor_inputs:
+        return ()
+    hook = getattr(derivation, PAIRS_HOOK, None) if derivation is not None else None
+    if hook is not None:
+        pairs = tuple((str(a), str(b)) for a, b in hook if a in model.floor_inputs and b in model.coordinates)
+        if pairs:
+            return pairs
+    num = model.numeric()
+    K0 = np.abs(np.asarray(num.K0, dtype=float)) + np.abs(np.asarray(num.D0, dtype=float))
+    score = K0 / np.maximum(np.linalg.norm(K0, axis=1, keepdims=True), 1e-300)
+    return tuple((fl, model.coordinates[int(np.argmax(score[:, j]))]) for j, fl in enumerate(model.floor_inputs)
+                 if np.any(score[:, j] > 0))
 
 
 def _plant(model: MechanicalModel, extra: Sequence[str]) -> control.StateSpace:
@@ -48,13 +78,16 @@ def response(sys, w_rad_s) -> np.ndarray:
 
 
 def frequency_curves(model: MechanicalModel, f_hz: np.ndarray, controllers: Sequence[Controller] = (),
-                     *, pairs: Sequence[tuple[str, str]] = (("x0", "x1"), ("theta0", "theta")),
+                     *, pairs: Sequence[tuple[str, str]] | None = None,
                      compliance: Sequence[tuple[str, str]] | None = None) -> dict:
-    """|T(f)| for floor->payload ``pairs`` and |C(f)| for force->payload ``compliance`` pairs
-    (default: per payload coordinate of ``pairs``, the actuator most aligned with it).
+    """|T(f)| for floor->payload ``pairs`` (default: :func:`floor_pairs` of the model) and
+    |C(f)| for force->payload ``compliance`` pairs (default: per payload coordinate of
+    ``pairs``, the actuator most aligned with it).
 
     Returns {"transmissibility": {(floor, coord): mag}, "compliance": {(input, coord): mag}}.
     """
+    if pairs is None:
+        pairs = floor_pairs(model)
     sensors = [s.name for s in model.sensors]
     plant = _plant(model, sensors)
     floor_in = [f"{f}_dot" for f in model.floor_inputs]

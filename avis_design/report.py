@@ -171,12 +171,12 @@ def _crossover(f: np.ndarray, L: np.ndarray) -> tuple[float, float]:
     if idx.size == 0:
         return float("nan"), float("nan")
     i = int(idx[-1])
-    x0, x1 = np.log(f[i]), np.log(f[i + 1])
-    y0, y1 = np.log(mag[i]), np.log(mag[i + 1])
-    x = x0 + (0 - y0) * (x1 - x0) / (y1 - y0)
+    lf_a, lf_b = np.log(f[i]), np.log(f[i + 1])  # log f and log |L| either side of the crossing
+    lm_a, lm_b = np.log(mag[i]), np.log(mag[i + 1])
+    x = lf_a + (0 - lm_a) * (lf_b - lf_a) / (lm_b - lm_a)
     fc = float(np.exp(x))
     phase = np.degrees(np.unwrap(np.angle(L)))
-    ph = float(np.interp(x, [x0, x1], [phase[i], phase[i + 1]]))
+    ph = float(np.interp(x, [lf_a, lf_b], [phase[i], phase[i + 1]]))
     pm = ((ph + 180.0) + 180.0) % 360.0 - 180.0
     return fc, pm
 
@@ -223,7 +223,7 @@ def build_report(rig, controller: str | None = None, out_dir=".", *, fs_hz: floa
     from avis_design import designs
     from avis_design.analysis import controllability, observability
     from avis_design.closed_loop import close_loop, pole_summary
-    from avis_design.frequency import frequency_curves
+    from avis_design.frequency import floor_pairs, frequency_curves
 
     t0 = time.perf_counter()
     plt = _plt()
@@ -303,9 +303,7 @@ def build_report(rig, controller: str | None = None, out_dir=".", *, fs_hz: floa
     # 4. frequency responses ------------------------------------------------------------
     fr_html = []
     if model.floor_inputs:
-        default = (("x0", "x1"), ("theta0", "theta"))
-        pairs = tuple(p for p in default if p[0] in model.floor_inputs and p[1] in model.coordinates) or \
-            tuple((fl, c) for fl, c in zip(model.floor_inputs, model.coordinates))
+        pairs = floor_pairs(model, rig.derivation_module())
         open_c = frequency_curves(model, f_hz, pairs=pairs)
         closed_c = frequency_curves(model, f_hz, ctrls, pairs=pairs) if ctrls else None
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))

@@ -30,7 +30,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import sympy as sp
 
-from avis_design import rigs, simulation
+from avis_design import rigs
 from avis_design.designs import stage_on_avis as stage_designs
 from avis_design.analysis import controllability, observability
 from avis_design.controllers import skyhook
@@ -95,7 +95,7 @@ assert peak_active < peak_passive
 # ## Reaction-force cancellation (eqs. 11 and 14), nominal model
 
 # %%
-sim = simulation.reaction_force_cancellation(rig)
+sim = stage_designs.reaction_force_cancellation(rig)
 print(sim.summary())
 fig, ax = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
 t = sim.reference.t

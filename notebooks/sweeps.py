@@ -18,7 +18,7 @@
 # L2 (eq. 25) as the rubber-mount loss factor eta_m3 (= eta_m4, symmetric system) and the
 # moment arm d of the disturbance change (Sec. 6).  Here `avis_design.sweep` computes L2 on
 # the seed's full 20-1000 Hz, 0.1 Hz grid at every parameter value, and the transitional
-# values (solved directly by `avis_design.two_path`) are marked on the maps.
+# values (solved directly by `derivations.two_path_analysis`) are marked on the maps.
 #
 # Environment: `AVIS_NOTEBOOK_OUT` (figures), `AVIS_SWEEP_SCHEDULER` (`serial` by default,
 # or a dask scheduler address), `AVIS_SWEEP_N` (parameter values per map, default 57).
@@ -34,7 +34,8 @@ matplotlib.use(os.environ.get("MPLBACKEND", "Agg"))
 import matplotlib.pyplot as plt
 import numpy as np
 
-from avis_design import rigs, sweep, two_path
+from avis_design import rigs, sweep
+from derivations import two_path_analysis as two_path
 
 OUT = Path(os.environ.get("AVIS_NOTEBOOK_OUT", "out/notebook"))
 OUT.mkdir(parents=True, exist_ok=True)

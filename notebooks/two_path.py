@@ -31,10 +31,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy.signal import find_peaks
 
-from avis_design import paths, rigs
-from avis_design import two_path as tp
+from avis_design import rigs
 from avis_design.mechanics.model import assert_symbolically_equal
 from derivations import two_path
+from derivations import two_path_analysis as tp
+from derivations import two_path_paths as paths
 
 OUT = Path(os.environ.get("AVIS_NOTEBOOK_OUT", "out/notebook"))
 OUT.mkdir(parents=True, exist_ok=True)

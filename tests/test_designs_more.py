@@ -8,11 +8,12 @@ import control
 import numpy as np
 import pytest
 
-from avis_design import export, paths, rigs
+from avis_design import export, rigs
 from avis_design.closed_loop import close_loop, pole_summary
 from avis_design.designs import available, design
 from avis_design.discrete_check import sampled_data_check
 from avis_design.synthesis import hinf_norm, lft_lower
+from derivations import two_path_paths as paths
 
 
 def _exportable(res, model, out_dir, fs):

@@ -1,12 +1,13 @@
-"""avis_design.paths (seed 003): L1/L2, control forces, transitional values of Sec. 6,
+"""derivations.two_path_paths (seed 003): L1/L2, control forces, transitional values of Sec. 6,
 Table 3, the sign pattern of Fig. 5, and the viscous time-domain model of eq. (6)."""
 
 import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
-from avis_design import paths, rigs
-from avis_design import two_path as tp
+from avis_design import rigs
+from derivations import two_path_analysis as tp
+from derivations import two_path_paths as paths
 from derivations import two_path as d
 
 

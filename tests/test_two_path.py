@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from scipy.signal import find_peaks
 
 from avis_design import rigs
-from avis_design import two_path as tp
+from derivations import two_path_analysis as tp
 from avis_design.mechanics.model import assert_symbolically_equal
 from derivations import two_path as d
 

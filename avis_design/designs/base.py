@@ -52,6 +52,38 @@ def register_generic(kind: str):
     return deco
 
 
+#: per-rig extras of ``avis-design demo``: {rig id: [fn(rig, model, out_dir) -> lines]}
+DEMO_EXTRAS: dict[str, list[Callable]] = {}
+
+
+def register_demo_extra(rig_id: str):
+    """Decorator: register ``fn(rig, model, out_dir) -> list[str]`` as a demo extra of ``rig_id``.
+
+    After the designs, ``avis-design demo`` calls each extra of the rig (in registration
+    order) with the loaded rig, its derived model (Kane) and the output directory; the extra
+    writes its files there (named ``<rig id>_*``) and returns the lines to print.  The first
+    line of its docstring is the progress message.  Rig-specific scenarios (simulations,
+    plots) live with the rig's designs, not in the CLI.
+    """
+
+    def deco(fn):
+        table = DEMO_EXTRAS.setdefault(rig_id, [])
+        name = (fn.__module__, fn.__qualname__)
+        same = [i for i, f in enumerate(table) if (f.__module__, f.__qualname__) == name]
+        if same:  # a re-imported module: the new function replaces the old one in place
+            table[same[0]] = fn
+        else:
+            table.append(fn)
+        return fn
+
+    return deco
+
+
+def demo_extras(rig_id: str) -> list[Callable]:
+    """The demo extras registered for ``rig_id`` (none: an empty list)."""
+    return list(DEMO_EXTRAS.get(rig_id, ()))
+
+
 class DesignNotApplicable(ValueError):
     """A design that cannot be built for this rig: the message says why and what to try."""
 

@@ -1,7 +1,7 @@
 """Ready design for ``two-path`` and ``two-path-symmetric`` (seed 003).
 
 The seed's own control is a phase-matched harmonic feedforward (eqs. 18-23, see
-:mod:`avis_design.paths`), which has no LTI realisation to export.  The exportable design
+:mod:`derivations.two_path_paths`), which has no LTI realisation to export.  The exportable design
 here is active damping of the two structural paths: collocated velocity feedback of the
 stack masses (eps_g3, eps_g4) to the path control forces (f_3, f_4), tuned as a modal
 skyhook on the stack block (relative damping ``zeta`` on the stack modes).  Checked on the

@@ -2,9 +2,10 @@
 transitional values and the viscous time-domain model, over one small API.
 
 Liette, Dreyer & Singh, JSV 333 (2014) 2369-2385.  The maths lives in
-:mod:`avis_design.two_path` (phase-matched control, eqs. 18-25; transitional values,
-Sec. 6) and :mod:`derivations.two_path` (model, complex stiffness, eq. 6); this module
-only selects, names and combines:
+:mod:`derivations.two_path_analysis` (phase-matched control, eqs. 18-25; transitional
+values, Sec. 6) and :mod:`derivations.two_path` (model, complex stiffness, eq. 6); this
+module only selects, names and combines (rig-specific, so it lives next to the rig's
+derivation; moved from ``avis_design.paths``):
 
 * :func:`insertion_loss` -- L1 and L2 (dB) of the phase-matched control forces (eq. 23);
 * :func:`control_forces` -- F3, F4 (eq. 23), phi3, phi4 (eqs. 18-19);
@@ -45,9 +46,9 @@ import numpy as np
 import sympy as sp
 
 from avis_design import rigs
-from avis_design import two_path as _tp
 from avis_design.mechanics.model import MechanicalModel
 from derivations import two_path as _d
+from derivations import two_path_analysis as _tp
 
 #: A residual |xi_1 after| below this fraction of |Xi11| + |H13 F3| + |H14 F4| is a
 #: cancellation to rounding: L1 = inf.
@@ -104,7 +105,7 @@ def _loss(before: np.ndarray, after: np.ndarray, scale: np.ndarray, noise_rms: f
 def insertion_loss(rig, f_hz, W: float = 1.0, noise_rms: float = 0.0, **overrides: float) -> dict[str, np.ndarray]:
     """L1 and L2 (dB) of the phase-matched control (eqs. 18-25) on ``f_hz``.
 
-    ``L2`` is eq. (25) (of :func:`avis_design.two_path.phase_matched_control`), ``L1``
+    ``L2`` is eq. (25) (of :func:`derivations.two_path_analysis.phase_matched_control`), ``L1``
     the same for xi_1 (``inf`` where cancelled to rounding, see the module docstring);
     also ``chi1``, ``chi2`` (eq. 24: after / before) and the complex amplitudes
     ``xi1_before``, ``xi1_after``, ``xi2_before``, ``xi2_after`` (m).  ``noise_rms`` (m):
