@@ -52,6 +52,14 @@ If ``beta = min_w sigma_min(I + L(jw))`` then simultaneous, independent gain cha
 every channel within ``[1/(1 + beta), 1/(1 - beta)]``, or phase changes within
 ``+-2 asin(beta/2)``, keep the loop stable (for ``beta < 1``; the upper gain bound is
 infinite for ``beta >= 1``).
+
+Arguments
+---------
+Every public function checks its arguments on entry (:mod:`avis_design.validate`): loops and
+plants are LTI systems with finite matrices (entries up to 1e150; transfer functions with
+finite coefficients), frequency grids are finite, positive and strictly increasing, skews
+finite, counts integers; a bad argument raises :class:`~avis_design.validate.InputError`
+(a ``ValueError``) naming it.  So does an unstable loop given to a disk or sigma margin.
 """
 
 from __future__ import annotations
@@ -63,7 +71,19 @@ import control
 import numpy as np
 from scipy.optimize import brentq
 
-from avis_design.synthesis.norms import as_ss, hinf_norm
+from avis_design import validate as _v
+from avis_design.synthesis.norms import MAX_ENTRY, as_ss, hinf_norm
+
+#: Largest frequency grid a margin search accepts (points).
+MAX_GRID = 10_000_000
+
+
+def _loop(L, name: str = "L") -> control.StateSpace:
+    return _v.lti(L, name, max_abs=MAX_ENTRY)
+
+
+def _sigma(sigma) -> float:
+    return _v.real(sigma, "sigma")
 
 __all__ = ["ClassicalMargins", "DiskMargin", "classical_margins", "classical_margins_loop_at_a_time",
            "disk_margin", "disk_margins_loop_at_a_time",
@@ -128,11 +148,15 @@ def classical_margins(L, w: np.ndarray | None = None) -> ClassicalMargins:
     """Gain and phase margins of the SISO loop ``L`` (any python-control LTI).
 
     ``w``: search grid, rad/s (default 4000 log points from 1e-3 x the slowest to 1e3 x
-    the fastest pole).  Every crossing on the grid is refined to 1e-13 relative accuracy.
+    the fastest pole; given: positive, strictly increasing, at least 2 points).  Every
+    crossing on the grid is refined to 1e-13 relative accuracy.
     """
-    if L.ninputs != 1 or L.noutputs != 1:
-        raise ValueError(f"classical_margins needs a SISO loop, got {L.noutputs}x{L.ninputs}")
-    w = _grid(L) if w is None else np.asarray(w, dtype=float)
+    Ls = _loop(L)
+    if not isinstance(L, control.LTI):
+        L = Ls
+    if Ls.ninputs != 1 or Ls.noutputs != 1:
+        raise _v.InputError(f"L: classical_margins needs a SISO loop, got {Ls.noutputs}x{Ls.ninputs}", "L")
+    w = _grid(L) if w is None else _v.frequencies(w, "w", min_points=2, limit=MAX_GRID)
     gcs = _crossings(lambda x: np.abs(_resp(L, x)) - 1.0, w)
     pcs = [x for x in _crossings(lambda x: _resp(L, x).imag, w) if _resp(L, x)[0].real < 0]
     gm_hi, gm_lo, wpc = np.inf, 0.0, float("nan")
@@ -152,10 +176,10 @@ def classical_margins(L, w: np.ndarray | None = None) -> ClassicalMargins:
 
 
 def sensitivity(L) -> control.StateSpace:
-    """``S = (I + L)^-1`` as a StateSpace (same size as ``L``, square)."""
-    L = as_ss(L)
+    """``S = (I + L)^-1`` as a StateSpace (same size as ``L``, square, finite)."""
+    L = _loop(L)
     if L.ninputs != L.noutputs:
-        raise ValueError(f"loop transfer must be square, got {L.noutputs}x{L.ninputs}")
+        raise _v.InputError(f"L: loop transfer must be square, got {L.noutputs}x{L.ninputs}", "L")
     n = L.ninputs
     return control.feedback(control.ss(np.zeros((0, 0)), np.zeros((0, n)), np.zeros((n, 0)), np.eye(n)), L, sign=-1)
 
@@ -166,20 +190,23 @@ def loop_transfer(plant, K, *, at: str = "input") -> control.StateSpace:
     ``at="input"``: ``L = -K P`` (broken at the actuators, size nu x nu);
     ``at="output"``: ``L = -P K`` (broken at the sensors, ny x ny).
     ``K`` may be a :class:`~avis_design.controller.Controller` (its ``sys`` is used).
+    ``K`` must be ``nu x ny`` for a ``ny x nu`` plant (InputError otherwise).
     """
-    Ks = as_ss(getattr(K, "sys", K))
-    P = as_ss(plant)
+    at = _v.choice(at, "at", ("input", "output"))
+    Ks = _loop(getattr(K, "sys", K), "K")
+    P = _loop(plant, "plant")
+    if Ks.ninputs != P.noutputs or Ks.noutputs != P.ninputs:
+        raise _v.InputError(f"K: must be {P.ninputs}x{P.noutputs} for a {P.noutputs}x{P.ninputs} plant, "
+                            f"got {Ks.noutputs}x{Ks.ninputs}", "K")
     if at == "input":
         return -1.0 * (Ks * P)
-    if at == "output":
-        return -1.0 * (P * Ks)
-    raise ValueError(f"at must be 'input' or 'output', got {at!r}")
+    return -1.0 * (P * Ks)
 
 
 def _check_stable_loop(S):
     p = np.linalg.eigvals(np.asarray(S.A, dtype=float)) if S.nstates else np.array([])
     if p.size and np.max(p.real) >= 0:
-        raise ValueError("the closed loop (I + L)^-1 is not stable: margins are undefined (all zero)")
+        raise _v.InputError("L: the closed loop (I + L)^-1 is not stable: margins are undefined (all zero)", "L")
 
 
 @dataclass(frozen=True)
@@ -199,8 +226,11 @@ class DiskMargin:
 
 
 def disk_gain_phase(alpha: float, sigma: float = 0.0) -> tuple[tuple[float, float], float]:
-    """Gain interval and phase margin (deg) covered by the disk ``D(alpha, sigma)``."""
-    a, s = float(alpha), float(sigma)
+    """Gain interval and phase margin (deg) covered by the disk ``D(alpha, sigma)``.
+
+    ``alpha`` >= 0 (inf allowed: a loop without a finite margin), ``sigma`` finite."""
+    a = _v.real(alpha, "alpha", finite=False, nonnegative=True)
+    s = _sigma(sigma)
     gmin = (2 - a * (1 - s)) / (2 + a * (1 + s))
     gmax = (2 + a * (1 - s)) / (2 - a * (1 + s)) if a * (1 + s) < 2 else np.inf
     gmin = max(gmin, 0.0) if a * (1 - s) <= 2 else 0.0
@@ -223,6 +253,7 @@ def disk_margin(L, sigma: float = 0.0) -> DiskMargin:
 
     ``alpha = 1 / ||S + (sigma - 1)/2 I||_inf``; raises ValueError if the loop is unstable.
     """
+    sigma = _sigma(sigma)
     S = sensitivity(L)
     _check_stable_loop(S)
     n = S.ninputs
@@ -250,7 +281,7 @@ def loop_at_a_time(L) -> list[control.StateSpace]:
         A, B, C, D = (np.asarray(m, dtype=float) for m in (Si.A, Si.B, Si.C, Si.D))
         d = float(D[0, 0])
         if abs(d) < 1e-12:
-            raise ValueError(f"S[{i},{i}] has no feedthrough: the loop at channel {i} is improper")
+            raise _v.InputError(f"L: S[{i},{i}] has no feedthrough: the loop at channel {i} is improper", "L")
         out.append(control.ss(A - B @ C / d, B / d, -C / d, np.array([[1.0 / d - 1.0]])))
     return out
 
@@ -262,6 +293,7 @@ def classical_margins_loop_at_a_time(L, w: np.ndarray | None = None) -> list[Cla
 
 def disk_margins_loop_at_a_time(L, sigma: float = 0.0) -> list[DiskMargin]:
     """Disk margin of each channel with the others closed: ``1/||S_ii + (sigma-1)/2||``."""
+    sigma = _sigma(sigma)
     S = sensitivity(L)
     _check_stable_loop(S)
     res = []
@@ -322,6 +354,9 @@ def disk_margin_multiloop(L, sigma: float = 0.0, *, rounds: int = 3, polish_eval
     """
     from scipy.optimize import minimize
 
+    sigma = _sigma(sigma)
+    rounds = _v.integer(rounds, "rounds", minimum=0, maximum=1000)
+    polish_evals = _v.integer(polish_evals, "polish_evals", minimum=0, maximum=100_000)
     S = sensitivity(L)
     _check_stable_loop(S)
     n = S.ninputs
@@ -427,15 +462,26 @@ def wired_loop_transfer(plant, controllers) -> control.StateSpace:
 
     Raises ValueError naming the controller and the signal for an output that is not a plant
     input, an input that is neither a plant output nor ``e_<output>``, or a timebase
-    mismatch; also for an empty ``controllers``.
+    mismatch; InputError for an empty ``controllers``, a ``plant`` that is not a finite
+    labelled StateSpace or a controller without ``sys``/``input_names``/``output_names``.
     """
     from scipy.linalg import block_diag
 
     from avis_design.closed_loop import controller_wiring
 
+    if not isinstance(plant, control.StateSpace):
+        raise _v.InputError(f"plant: must be a control.StateSpace with named signals, got {type(plant).__name__}",
+                            "plant")
+    _loop(plant, "plant")
+    if isinstance(controllers, (str, bytes)) or not hasattr(controllers, "__iter__"):
+        raise _v.InputError(f"controllers: must be a sequence of controllers, got {type(controllers).__name__}",
+                            "controllers")
     controllers = list(controllers)
     if not controllers:
-        raise ValueError("wired_loop_transfer needs at least one controller (no loop to break)")
+        raise _v.InputError("controllers: wired_loop_transfer needs at least one controller (no loop to break)",
+                            "controllers")
+    for k, c in enumerate(controllers):
+        _check_controller(c, f"controllers[{k}]")
     plant_in, plant_out = list(plant.input_labels), list(plant.output_labels)
     acts = list(dict.fromkeys(u for c in controllers for u in c.output_names))
     dt = plant.dt
@@ -460,11 +506,31 @@ def wired_loop_transfer(plant, controllers) -> control.StateSpace:
     return control.ss(L.A, L.B, L.C, L.D, dt, inputs=acts, outputs=acts)
 
 
+def _check_controller(c, name: str) -> None:
+    """A controller-like object: ``sys`` (finite LTI) and lists of names matching its size."""
+    sys = getattr(c, "sys", None)
+    ins, outs = getattr(c, "input_names", None), getattr(c, "output_names", None)
+    if sys is None or ins is None or outs is None:
+        raise _v.InputError(f"{name}: must be a Controller (sys, input_names, output_names), got "
+                            f"{type(c).__name__}", name)
+    Ks = _loop(sys, f"{name}.sys")
+    ins = _v.string_list(ins, f"{name}.input_names")
+    outs = _v.string_list(outs, f"{name}.output_names")
+    if (Ks.ninputs, Ks.noutputs) != (len(ins), len(outs)):
+        raise _v.InputError(f"{name}: sys is {Ks.noutputs}x{Ks.ninputs} but names {len(outs)} outputs and "
+                            f"{len(ins)} inputs", name)
+
+
 def rig_loop_transfer(model, controller) -> control.StateSpace | None:
     """Loop of ``controller`` on ``model`` (no floor input) broken at the actuators,
     negative-feedback convention (``L = -K P``, :func:`wired_loop_transfer`); None for a pure
     feedforward controller (no input is measured on the plant).  A controller input ``e_<y>``
-    (tracking error) sees ``-y`` at zero reference."""
+    (tracking error) sees ``-y`` at zero reference.  InputError for a ``model`` without
+    ``output_names``/``to_statespace`` or a malformed ``controller``."""
+    if not (callable(getattr(model, "output_names", None)) and callable(getattr(model, "to_statespace", None))):
+        raise _v.InputError(f"model: must be a MechanicalModel (output_names, to_statespace), got "
+                            f"{type(model).__name__}", "model")
+    _check_controller(controller, "controller")
     known = set(model.output_names())
     names = [n[2:] if n.startswith("e_") else n for n in controller.input_names]
     if not all(n in known for n in names):

@@ -45,6 +45,24 @@ parameters (SI), ``variable``, one column per quantity dimension (``f_hz``, ``mo
 ``pair``..., empty where a variable does not have it), ``value`` and ``error`` (None when
 the point succeeded).  :meth:`SweepResult.dataset` turns it into an ``xarray.Dataset``
 with the parameter axes as dimensions (grid) or a ``point`` dimension (sample).
+
+Checks before anything runs (every failure a :class:`SweepError` naming the parameter or
+argument): numbers finite; grids non-empty; every grid value, uniform bound and normal
+mean of a parameter obeys its sign rule (the derivation's ``PARAMETERS[name].rule``:
+positive / nonnegative / any), tie targets included; counts
+are integers (bool and float refused); frequency grids (``f_hz``) finite, positive,
+strictly increasing, at most :data:`MAX_FREQUENCIES`; the number of points
+(:data:`MAX_POINTS`) and of table rows (:data:`MAX_ROWS`) are computed as exact integers
+and refused above the limit before anything of that size is allocated.  A normal draw
+in the tail beyond the rule (its support is unbounded) is a failed point: its ``error``
+names the parameter and the rule, and the quantity is not evaluated there.
+
+Rig knowledge comes from the rig's derivation module through hooks looked up by name,
+never from rig ids or signal names here: :data:`TIE_HOOK` (``symmetric_values(values)``,
+the variant's tied parameters, imposed by ``L2`` when the rig's own values obey it) and
+:data:`PAIRS_HOOK` (``TRANSMISSIBILITY_PAIRS``, default ``(floor input, coordinate)`` pairs
+of ``closed_loop``; without it the k-th floor input is paired with the k-th coordinate,
+as the compliance pairs pair the k-th actuator).
 """
 
 from __future__ import annotations
@@ -64,7 +82,9 @@ import numpy as np
 import pandas as pd
 
 from avis_design import rigs as _rigs
+from avis_design import validate as _v
 from avis_design.units import UnitError, to_si
+from avis_design.validate import InputError
 
 __all__ = [
     "Axis", "Distribution", "parse_param", "Quantity", "NaturalFrequencies", "InsertionLoss", "ClosedLoop",
@@ -73,8 +93,20 @@ __all__ = [
 ]
 
 
-class SweepError(ValueError):
+class SweepError(InputError):
     """A sweep that cannot be set up (bad parameter text, unknown quantity, foreign output)."""
+
+
+#: Most points (grid product or sample size) a sweep accepts.
+MAX_POINTS = 10_000_000
+#: Most rows of the tidy table (points x values per point) a sweep accepts.
+MAX_ROWS = 200_000_000
+#: Most frequencies of an ``f_hz`` grid.
+MAX_FREQUENCIES = 1_000_000
+#: Derivation-module hook: ``fn(values) -> values`` with a variant's tied parameters imposed.
+TIE_HOOK = "symmetric_values"
+#: Derivation-module hook: default ``((floor input, coordinate), ...)`` pairs of ``closed_loop``.
+PAIRS_HOOK = "TRANSMISSIBILITY_PAIRS"
 
 
 # ------------------------------------------------------------------------ parameters
@@ -88,6 +120,19 @@ class Axis:
     values: tuple[float, ...]
     unit: str
     given: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise SweepError(f"Axis name: must be a parameter name, got {self.name!r}", "name")
+        where = f"parameter '{self.name}'"
+        if isinstance(self.values, (str, bytes)) or not hasattr(self.values, "__len__"):
+            raise SweepError(f"{where}: values must be a sequence of numbers, got {self.values!r:.60}", self.name)
+        if len(self.values) > MAX_POINTS:
+            raise SweepError(f"{where}: {len(self.values)} values exceed the limit of {MAX_POINTS} points", self.name)
+        arr = _v.array(self.values, where, ndim=1, error=SweepError)
+        if arr.size == 0:
+            raise SweepError(f"{where}: a grid axis needs at least one value (an empty list sweeps nothing)",
+                             self.name)
 
     def describe(self) -> dict:
         return {"name": self.name, "kind": "grid", "values": list(self.values), "unit": self.unit, "given": self.given}
@@ -105,6 +150,10 @@ class Distribution:
     given: str = ""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise SweepError(f"Distribution name: must be a parameter name, got {self.name!r}", "name")
+        for label in ("a", "b"):
+            _v.real(getattr(self, label), f"parameter '{self.name}' ({self.kind}: {label})", error=SweepError)
         if self.kind not in ("uniform", "normal"):
             raise SweepError(f"parameter '{self.name}': distribution must be uniform or normal, got {self.kind!r}")
         if self.kind == "uniform" and not self.b > self.a:
@@ -127,9 +176,24 @@ def _specs(rig) -> dict:
 
 def _number(text: str, where: str) -> float:
     try:
-        return float(text)
+        x = float(text)
     except ValueError:
-        raise SweepError(f"{where}: '{text}' is not a number") from None
+        raise SweepError(f"{where}: '{text}' is not a number", where) from None
+    if not math.isfinite(x):
+        raise SweepError(f"{where}: '{text.strip()}' is not a finite number", where)
+    return x
+
+
+def _check_rule(values, spec, where: str, what: str = "value", unit: str | None = None) -> None:
+    """Every entry of ``values`` (SI, ``unit``, default ``spec.unit``) obeys ``spec.rule``
+    (positive | nonnegative | any)."""
+    v = np.atleast_1d(np.asarray(values, dtype=float))
+    if not np.all(np.isfinite(v)):
+        raise SweepError(f"{where}: {what}s must be finite, got {v[~np.isfinite(v)][0]}", where)
+    bad = v[~(v > 0)] if spec.rule == "positive" else v[~(v >= 0)] if spec.rule == "nonnegative" else v[:0]
+    if bad.size:
+        raise SweepError(f"{where}: {what} {bad[0]:g} {unit or spec.unit} violates the rule '{spec.rule}' "
+                         f"({spec.description})" + (f"; {bad.size} such values" if bad.size > 1 else ""), where)
 
 
 def rig_spreads(rig) -> list[str]:
@@ -143,6 +207,8 @@ def parse_param(text: str, rig) -> Axis | Distribution:
     ``NAME`` takes the ``spread`` the rig file gives that parameter."""
     import difflib
 
+    if not isinstance(text, str):
+        raise SweepError(f"parameter: expected text such as 'NAME=START:STOP:N', got {text!r:.60}", "parameter")
     specs = _specs(rig)
     if "=" not in text:
         name = text.strip()
@@ -167,9 +233,12 @@ def parse_param(text: str, rig) -> Axis | Distribution:
 
     def si(x: float) -> float:
         try:
-            return to_si(x, unit, spec.unit)
+            v = to_si(x, unit, spec.unit)
         except UnitError as exc:
-            raise SweepError(f"{where}: {exc}") from None
+            raise SweepError(f"{where}: {exc}", name) from None
+        if not math.isfinite(v):
+            raise SweepError(f"{where}: {x:g} {unit} is not finite in SI ({v} {spec.unit})", name)
+        return v
 
     parts = numbers.split(":")
     if parts[0] in ("uniform", "normal"):
@@ -177,21 +246,38 @@ def parse_param(text: str, rig) -> Axis | Distribution:
             raise SweepError(f"{where}: expected {parts[0]}:A:B, got '{rhs}'")
         a, b = _number(parts[1], where), _number(parts[2], where)
         if parts[0] == "normal":  # a standard deviation is a difference: scale, no offset
-            return Distribution(name, "normal", si(a), si(a + b) - si(a), spec.unit, text)
-        return Distribution(name, "uniform", si(a), si(b), spec.unit, text)
+            d = Distribution(name, "normal", si(a), si(a + b) - si(a), spec.unit, text)
+        else:
+            d = Distribution(name, "uniform", si(a), si(b), spec.unit, text)
+        _check_distribution(d, spec)
+        return d
     if len(parts) == 3:
         start, stop, count = _number(parts[0], where), _number(parts[1], where), _number(parts[2], where)
         if count != int(count) or count < 1:
-            raise SweepError(f"{where}: N in START:STOP:N must be a positive integer, got '{parts[2]}'")
+            raise SweepError(f"{where}: N in START:STOP:N must be a positive integer, got '{parts[2]}'", name)
+        if count > MAX_POINTS:
+            raise SweepError(f"{where}: N = {count:g} exceeds the limit of {MAX_POINTS} points "
+                             "(refused before allocating the grid)", name)
         values = np.linspace(si(start), si(stop), int(count))
     elif len(parts) == 1:
         values = np.array([si(_number(v, where)) for v in parts[0].split(",") if v.strip()])
+        if values.size == 0:
+            raise SweepError(f"{where}: no values given (NAME=V1,V2,... or NAME=START:STOP:N); "
+                             "an empty list would sweep nothing", name)
     else:
-        raise SweepError(f"{where}: expected START:STOP:N or V1,V2,..., got '{rhs}'")
-    for v in values:
-        if spec.rule == "positive" and not v > 0 or spec.rule == "nonnegative" and not v >= 0:
-            raise SweepError(f"{where}: value {v} {spec.unit} violates the rule '{spec.rule}' ({spec.description})")
+        raise SweepError(f"{where}: expected START:STOP:N or V1,V2,..., got '{rhs}'", name)
+    _check_rule(values, spec, where)
     return Axis(name, tuple(float(v) for v in values), spec.unit, text)
+
+
+def _check_distribution(d: Distribution, spec) -> None:
+    """A distribution's support obeys the sign rule: both uniform bounds, the normal mean
+    (a draw beyond the rule is a failed point, checked at every point by the workers)."""
+    where = f"parameter '{d.name}'"
+    if d.kind == "uniform":
+        _check_rule([d.a, d.b], spec, where, "bound")
+    else:
+        _check_rule([d.a], spec, where, "mean")
 
 
 # ------------------------------------------------------------------------ quantities
@@ -265,21 +351,65 @@ def _delta(model, values: dict) -> dict:
     return {k: v for k, v in values.items() if k not in base or base[k] != v}
 
 
-def _f_grid(f_hz) -> np.ndarray:
+def _f_grid(f_hz, name: str = "f_hz") -> np.ndarray:
+    """``"START:STOP:STEP"`` (Hz, ends included) or an array: finite, > 0, strictly
+    increasing, at most :data:`MAX_FREQUENCIES` points (counted before allocating)."""
     if isinstance(f_hz, str):
-        start, stop, step = (float(x) for x in f_hz.split(":"))
-        from avis_design.two_path import frequency_grid
+        parts = f_hz.split(":")
+        if len(parts) != 3:
+            raise SweepError(f"{name}: expected 'START:STOP:STEP' (Hz), got '{f_hz}'", name)
+        start, stop, step = (_number(x, name) for x in parts)
+        if not start > 0:
+            raise SweepError(f"{name}: START must be > 0 Hz, got {start:g}", name)
+        if not stop > start:
+            raise SweepError(f"{name}: STOP must be > START, got '{f_hz}' (a reversed or empty grid)", name)
+        if not step > 0:
+            raise SweepError(f"{name}: STEP must be > 0 Hz, got {step:g}", name)
+        n = int(round((stop - start) / step)) + 1
+        if n > MAX_FREQUENCIES:
+            raise SweepError(f"{name}: '{f_hz}' has {n:.4g} frequencies, more than the limit {MAX_FREQUENCIES}", name)
+        f = start + step * np.arange(n)  # as two_path.frequency_grid: no accumulated rounding
+        return _v.frequencies(f, name, limit=MAX_FREQUENCIES, error=SweepError)
+    if isinstance(f_hz, (bytes, bool)) or f_hz is None:
+        raise SweepError(f"{name}: expected 'START:STOP:STEP' or an array of frequencies (Hz), got {f_hz!r}", name)
+    size = np.size(f_hz) if isinstance(f_hz, np.ndarray) else None
+    if size is not None and size > MAX_FREQUENCIES:
+        raise SweepError(f"{name}: {size} frequencies, more than the limit {MAX_FREQUENCIES}", name)
+    return _v.frequencies(f_hz, name, limit=MAX_FREQUENCIES, error=SweepError)
 
-        return frequency_grid(start, stop, step)
-    return np.atleast_1d(np.asarray(f_hz, dtype=float))
+
+def _pairs(pairs, name: str = "pairs"):
+    """``pairs`` as a tuple of ``(input, output)`` name tuples (None stays None)."""
+    if pairs is None:
+        return None
+    if isinstance(pairs, (str, bytes)) or not hasattr(pairs, "__iter__"):
+        raise SweepError(f"{name}: expected a sequence of (input, output) name pairs, got {pairs!r:.60}", name)
+    out = []
+    for p in pairs:
+        if isinstance(p, (str, bytes)) or not hasattr(p, "__len__") or len(p) != 2 or \
+                not all(isinstance(x, str) for x in p):
+            raise SweepError(f"{name}: every entry must be a pair of signal names, got {p!r:.60}", name)
+        out.append((p[0], p[1]))
+    if not out:
+        raise SweepError(f"{name}: give at least one pair (or None for the default)", name)
+    return tuple(out)
+
+
+def _controller_kind(controller, name: str = "controller"):
+    if controller is not None and not (isinstance(controller, str) and controller):
+        raise SweepError(f"{name}: expected a design kind name or None, got {controller!r:.60}", name)
+    return controller
 
 
 class InsertionLoss(Quantity):
-    """Seed 003 L2 (dB) on ``f_hz`` (default the seed's 20-1000 Hz, 0.1 Hz grid).
+    """Seed 003 L2 (dB) on ``f_hz`` (default the seed's 20-1000 Hz, 0.1 Hz grid), for the
+    rigs :mod:`avis_design.two_path` can evaluate (probed at the rig's values on one
+    frequency: no rig names here).
 
-    ``symmetric`` (default: True for rig ``two-path-symmetric``) imposes the seed's
-    symmetry (Sec. 5, ``derivations.two_path.SYMMETRY``) at every point, so sweeping
-    ``eta_m3`` moves ``eta_m4`` with it, as in Sec. 6.
+    ``symmetric`` imposes the variant's tied parameters at every point through the
+    derivation's :data:`TIE_HOOK` (seed 003 Sec. 5: path 2 copies path 1), so sweeping
+    ``eta_m3`` moves ``eta_m4`` with it, as in Sec. 6.  Default (None): True when the rig's
+    own values already obey the hook (the symmetric variant), else False.
     """
 
     name = "L2"
@@ -288,13 +418,26 @@ class InsertionLoss(Quantity):
         from avis_design.two_path import frequency_grid
 
         self.f_hz = frequency_grid() if f_hz is None else _f_grid(f_hz)
+        if symmetric is not None:
+            _v.boolean(symmetric, "symmetric", error=SweepError)
         self.symmetric = symmetric
+        self.tie: Callable | None = None
 
     def prepare(self, rig, model):
-        if not rig.derivation.endswith("two_path"):
-            raise SweepError(f"quantity 'L2' needs a two-path rig (seed 003), not '{rig.id}'")
-        sym = rig.id == "two-path-symmetric" if self.symmetric is None else self.symmetric
-        return InsertionLoss(self.f_hz, sym)
+        from avis_design.two_path import insertion_loss_L2
+
+        try:  # the model the seed-003 formulas are written for has their parameters and matrices
+            insertion_loss_L2(model, self.f_hz[:1])
+        except Exception as exc:  # noqa: BLE001 - any failure means: not that model
+            raise SweepError(f"quantity 'L2' needs a two-path rig (seed 003); rig '{rig.id}' cannot be "
+                             f"evaluated ({type(exc).__name__}: {exc})"[:400], "quantity") from None
+        tie = getattr(rig.derivation_module(), TIE_HOOK, None)
+        if self.symmetric and tie is None:
+            raise SweepError(f"symmetric: rig '{rig.id}'s derivation declares no '{TIE_HOOK}' hook", "symmetric")
+        sym = (tie is not None and tie(rig.values) == rig.values) if self.symmetric is None else self.symmetric
+        out = InsertionLoss(self.f_hz, sym)
+        out.tie = tie if sym else None
+        return out
 
     def variables(self):
         return {"L2_dB": ("f_hz",)}
@@ -304,9 +447,8 @@ class InsertionLoss(Quantity):
 
     def evaluate(self, model, values):
         from avis_design.two_path import insertion_loss_L2
-        from derivations.two_path import symmetric_values
 
-        vals = symmetric_values(values) if self.symmetric else values
+        vals = self.tie(values) if self.symmetric else values
         return {"L2_dB": insertion_loss_L2(model, self.f_hz, **_delta(model, vals))}
 
     def describe(self):
@@ -319,32 +461,54 @@ def _pair_label(pair) -> str:
     return f"{pair[0]}->{pair[1]}"
 
 
+def default_design(rig) -> str:
+    """The design a sweep evaluates when none is named: the rig's own skyhook, else its first own
+    design, else the generic skyhook (generic designs apply to any rig)."""
+    from avis_design import designs
+    from avis_design.designs.base import REGISTRY
+
+    kinds = designs.available(rig)  # loads the registry
+    own = sorted(REGISTRY.get(rig.id, {}))
+    if own:
+        return "skyhook" if "skyhook" in own else own[0]
+    if not kinds:
+        raise SweepError(f"rig '{rig.id}' has no design to evaluate", "controller")
+    return "skyhook" if "skyhook" in kinds else kinds[0]
+
+
 class ClosedLoop(Quantity):
-    """Closed loop of a designed controller (kept fixed) around the plant at each point."""
+    """Closed loop of a designed controller (kept fixed) around the plant at each point.
+
+    ``pairs``: ``(floor input, coordinate)`` transmissibility pairs; default
+    :func:`avis_design.frequency.floor_pairs` (the derivation's ``TRANSMISSIBILITY_PAIRS``,
+    else each floor input with the coordinate it drives).  The compliance pairs are
+    ``(k-th actuator, coordinate)`` of the same pairs.
+    """
 
     name = "closed_loop"
 
     def __init__(self, controller: str | None = None, f_hz=None, pairs=None):
-        self.controller_kind = controller
+        self.controller_kind = _controller_kind(controller)
         self.f_hz = np.logspace(-1, 3, 600) if f_hz is None else _f_grid(f_hz)
-        self.pairs = tuple(tuple(p) for p in pairs) if pairs is not None else None
+        self.pairs = _pairs(pairs)
         self.controller = None
         self.compliance_pairs: tuple = ()
 
     def prepare(self, rig, model):
         from avis_design import designs
 
-        kinds = designs.available(rig.id)
-        if not kinds:
-            raise SweepError(f"quantity '{self.name}' needs a designed controller; rig '{rig.id}' has none")
-        kind = self.controller_kind or ("skyhook" if "skyhook" in kinds else kinds[0])
+        kind = self.controller_kind or default_design(rig)
         out = type(self)(kind, self.f_hz, self.pairs)
-        out.controller = designs.design(rig, kind).controller
         if out.pairs is None:
-            default = (("x0", "x1"), ("theta0", "theta"))
-            out.pairs = tuple(p for p in default if p[0] in model.floor_inputs and p[1] in model.coordinates)
-            if not out.pairs and model.floor_inputs:
-                out.pairs = ((model.floor_inputs[0], model.coordinates[0]),)
+            from avis_design.frequency import floor_pairs
+
+            out.pairs = floor_pairs(model, rig.derivation_module())
+        else:
+            bad = [p for p in out.pairs if p[0] not in model.floor_inputs or p[1] not in model.coordinates]
+            if bad:
+                raise SweepError(f"pairs: {bad} are not (floor input, coordinate) of rig '{rig.id}': floor inputs "
+                                 f"{list(model.floor_inputs)}, coordinates {list(model.coordinates)}", "pairs")
+        out.controller = designs.design(rig, kind).controller
         out.compliance_pairs = tuple(
             (model.inputs[model.floor_inputs.index(fl)], c) for fl, c in out.pairs
             if model.floor_inputs.index(fl) < len(model.inputs))
@@ -481,7 +645,7 @@ class RobustMonteCarlo(ClosedLoop):
     def __init__(self, controller: str | None = None, f_hz=None, pairs=None, mu_method: str = "lmi"):
         super().__init__(controller, f_hz, pairs)
         self.f_hz = None if f_hz is None else _f_grid(f_hz)
-        self.mu_method = mu_method
+        self.mu_method = _v.choice(mu_method, "mu_method", ("lmi", "osborne"), error=SweepError)
         self.ranges: dict = {}
         self.loop = self.omega = self.perf_omega = self.upper = None
         self.bounds: dict = {}
@@ -505,10 +669,7 @@ class RobustMonteCarlo(ClosedLoop):
             if not max(a.values) > min(a.values):
                 raise SweepError(f"quantity 'robust_mc': axis '{a.name}' has a single value; no range to analyse")
             ranges[a.name] = (min(a.values), max(a.values))
-        kinds = designs.available(rig.id)
-        if not kinds:
-            raise SweepError(f"quantity '{self.name}' needs a designed controller; rig '{rig.id}' has none")
-        kind = self.controller_kind or ("skyhook" if "skyhook" in kinds else kinds[0])
+        kind = self.controller_kind or default_design(rig)
         out = RobustMonteCarlo(kind, self.f_hz, self.pairs, self.mu_method)
         out.ranges = ranges
         out.controller = designs.design(rig, kind).controller
@@ -597,14 +758,27 @@ QUANTITIES: dict[str, type] = {"modes": NaturalFrequencies, "L2": InsertionLoss,
 
 
 def make_quantity(quantity, **options) -> Quantity:
-    """A :class:`Quantity` from a name in :data:`QUANTITIES` (with options) or an instance."""
+    """A :class:`Quantity` from a name in :data:`QUANTITIES` (with options) or an instance;
+    options the quantity does not take are refused (SweepError naming them)."""
+    import inspect
+
     if isinstance(quantity, Quantity):
+        if options:
+            raise SweepError(f"quantity options {sorted(options)}: a Quantity instance takes none", sorted(options)[0])
         return quantity
     if callable(quantity):
-        return FunctionQuantity(quantity, **options)
-    if quantity not in QUANTITIES:
-        raise SweepError(f"unknown quantity '{quantity}'; choose from {sorted(QUANTITIES)} or pass a Quantity")
-    return QUANTITIES[quantity](**options)
+        cls = FunctionQuantity
+    elif not isinstance(quantity, str) or quantity not in QUANTITIES:
+        raise SweepError(f"unknown quantity '{quantity}'; choose from {sorted(QUANTITIES)} or pass a Quantity",
+                         "quantity")
+    else:
+        cls = QUANTITIES[quantity]
+    known = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+    bad = sorted(set(options) - set(known))
+    if bad:
+        raise SweepError(f"{bad[0]}: quantity '{getattr(cls, 'name', cls.__name__)}' takes no option "
+                         f"{bad[0]!r}; its options are {known}", bad[0])
+    return cls(quantity, **options) if cls is FunctionQuantity else cls(**options)
 
 
 # ------------------------------------------------------------------------ spec & work
@@ -622,18 +796,31 @@ class SweepSpec:
     ties: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        self.axes, self.distributions = tuple(self.axes), tuple(self.distributions)
+        for label, items, cls in (("axes", self.axes, Axis), ("distributions", self.distributions, Distribution)):
+            bad = [p for p in items if not isinstance(p, cls)]
+            if bad:
+                raise SweepError(f"{label}: expected {cls.__name__} objects, got {bad[0]!r:.60}", label)
+        if self.sample is not None:
+            self.sample = _v.integer(self.sample, "sample", error=SweepError)
+        self.seed = _v.integer(self.seed, "seed", minimum=0, error=SweepError)
+        if not isinstance(self.ties, dict) or not all(isinstance(k, str) and isinstance(v, str)
+                                                      for k, v in self.ties.items()):
+            raise SweepError(f"ties: expected {{target name: source name}}, got {self.ties!r:.60}", "ties")
         if self.sample is None and self.distributions:
-            raise SweepError("distributions (uniform:/normal:) need sample=N")
+            raise SweepError("distributions (uniform:/normal:) need sample=N", "sample")
         if self.sample is not None:
             if self.axes:
-                raise SweepError("with sample=N give every parameter as uniform:LO:HI or normal:MEAN:STD")
-            if not self.distributions or int(self.sample) < 1:
-                raise SweepError("sample=N needs N >= 1 and at least one distribution")
+                raise SweepError("with sample=N give every parameter as uniform:LO:HI or normal:MEAN:STD", "sample")
+            if not self.distributions or self.sample < 1:
+                raise SweepError("sample=N needs N >= 1 and at least one distribution", "sample")
         elif not self.axes:
-            raise SweepError("no parameters to sweep")
+            raise SweepError("params: no parameters to sweep", "params")
         names = [p.name for p in (*self.axes, *self.distributions)]
         if len(set(names)) != len(names):
-            raise SweepError(f"parameter given twice: {names}")
+            raise SweepError(f"params: parameter given twice: {names}", "params")
+        _v.grid_size(self.shape, "params (grid points)" if self.sample is None else "sample", MAX_POINTS,
+                     error=SweepError)
 
     @property
     def names(self) -> list[str]:
@@ -645,7 +832,7 @@ class SweepSpec:
 
     @property
     def n_points(self) -> int:
-        return int(np.prod(self.shape))
+        return math.prod(self.shape)  # exact: no int64 overflow
 
     def columns(self) -> dict[str, np.ndarray]:
         """Parameter values (SI) at every point, in point order (row-major grid)."""
@@ -669,6 +856,7 @@ class _Job:
     quantity: Quantity
     ties: dict
     model_key: str = ""  # fingerprint of the symbolic model: the compiled function is cached per process
+    rules: dict = field(default_factory=dict)  # {parameter: ParameterSpec} checked at every point
 
 
 # Per-process cache of lambdified model functions (model_key -> the model's _compiled dict):
@@ -715,6 +903,9 @@ def _evaluate_chunk(job: _Job, ids: np.ndarray, columns: dict[str, np.ndarray]) 
         for target, source in job.ties.items():
             point[target] = point[source]
         try:
+            for name, rule in job.rules.items():  # e.g. a normal draw in the tail below zero
+                if name in point:
+                    _check_rule([point[name]], rule, f"parameter '{name}'", "drawn value")
             out = q.evaluate(job.model, {**base, **point})
             for v, shape in shapes.items():
                 arr = np.asarray(out[v], dtype=float)
@@ -864,7 +1055,7 @@ def _fingerprint(manifest: dict) -> str:
 def _paths(out) -> tuple[Path, Path]:
     out = Path(out)
     if out.suffix not in (".parquet", ".csv"):
-        raise SweepError(f"output '{out}' must end in .parquet or .csv")
+        raise SweepError(f"out: output '{out}' must end in .parquet or .csv", "out")
     return out, out.with_name(out.name + ".parts")
 
 
@@ -978,26 +1169,81 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
     for a new ``LocalCluster`` of ``workers`` processes (default: CPU count); ``client``:
     an existing ``dask.distributed.Client`` (takes precedence).
     ``progress(points_done, points_total, points_failed)`` is called after every chunk.
+
+    Everything is checked before the model is derived or a point allocated (module
+    docstring); a bad argument raises :class:`SweepError` naming it.
     """
+    if not isinstance(rig, (_rigs.Rig, str, os.PathLike)):
+        raise SweepError(f"rig: expected a Rig, a rig id or a rig-file path, got {type(rig).__name__}", "rig")
     rig = rig if isinstance(rig, _rigs.Rig) else _rigs.load(rig)
+    if isinstance(params, (str, bytes, Axis, Distribution)) or params is None or not hasattr(params, "__iter__"):
+        raise SweepError(f"params: expected a list of parameter texts / Axis / Distribution, got {params!r:.60}",
+                         "params")
+    params = list(params)
+    if sample is not None:
+        sample = _v.integer(sample, "sample", minimum=1, error=SweepError)
+        _v.grid_size([sample], "sample", MAX_POINTS, error=SweepError)
     if not params and sample is not None:  # Monte Carlo over every spread the rig file gives
         params = rig_spreads(rig)
         if not params:
             raise SweepError(f"rig '{rig.id}' gives no parameter a spread: name the parameters to sample "
-                             f"(NAME=uniform:LO:HI or NAME=normal:MEAN:STD)")
-    params = [parse_param(p, rig) if isinstance(p, str) else p for p in params]
+                             f"(NAME=uniform:LO:HI or NAME=normal:MEAN:STD)", "params")
+    specs = _specs(rig)
+    parsed = []
+    for p in params:
+        if isinstance(p, str):
+            parsed.append(parse_param(p, rig))
+        elif isinstance(p, (Axis, Distribution)):
+            if p.name not in specs:
+                raise SweepError(f"rig '{rig.id}' has no parameter '{p.name}'", p.name)
+            if isinstance(p, Axis):
+                _check_rule(p.values, specs[p.name], f"parameter '{p.name}'")
+            else:
+                _check_distribution(p, specs[p.name])
+            parsed.append(p)
+        else:
+            raise SweepError(f"params: entries must be parameter texts, Axis or Distribution, got {p!r:.60}",
+                             "params")
+    params = parsed
+    if ties is not None and not isinstance(ties, dict):
+        raise SweepError(f"ties: expected {{target: source}}, got {ties!r:.60}", "ties")
     ties = dict(ties or {})
     for target, source in ties.items():
         for nm in (target, source):
-            if nm not in rig.parameters:
-                raise SweepError(f"tie '{target}={source}': rig '{rig.id}' has no parameter '{nm}'")
+            if not isinstance(nm, str) or nm not in rig.parameters:
+                raise SweepError(f"tie '{target}={source}': rig '{rig.id}' has no parameter '{nm}'", "ties")
+        if source in ties:
+            raise SweepError(f"tie '{target}={source}': '{source}' is tied itself; tie to its source", "ties")
+    seed = _v.integer(seed, "seed", minimum=0, error=SweepError)
+    if chunk_size is not None:
+        chunk_size = _v.integer(chunk_size, "chunk_size", minimum=1, error=SweepError)
+    if workers is not None:
+        workers = _v.integer(workers, "workers", minimum=1, maximum=4096, error=SweepError)
+    methods = getattr(rig.derivation_module(), "METHODS", {})
+    if not isinstance(method, str) or method not in methods:
+        raise SweepError(f"method: rig '{rig.id}' derives with {sorted(methods)}, got {method!r}", "method")
+    if progress is not None and not callable(progress):
+        raise SweepError(f"progress: expected a callable or None, got {type(progress).__name__}", "progress")
+    if out is not None:
+        if not isinstance(out, (str, os.PathLike)):
+            raise SweepError(f"out: expected a .parquet or .csv path, got {type(out).__name__}", "out")
+        _paths(out)
     spec = SweepSpec(tuple(p for p in params if isinstance(p, Axis)),
                      tuple(p for p in params if isinstance(p, Distribution)), sample, seed, ties)
     tied_swept = set(ties) & set(spec.names)
     if tied_swept:
-        raise SweepError(f"parameters {sorted(tied_swept)} are both swept and tied")
+        raise SweepError(f"parameters {sorted(tied_swept)} are both swept and tied", "ties")
+    _check_ties(spec, specs, rig)
+    q0 = make_quantity(quantity, **quantity_options)  # option errors before the derivation
+    columns = spec.columns()
     model = rig.derive(method)
-    q = make_quantity(quantity, **quantity_options).prepare_spec(rig, model, spec)
+    q = q0.prepare_spec(rig, model, spec)
+    coords = q.coords()
+    per_point = max(1, sum(math.prod(len(coords[d]) for d in dims) for dims in q.variables().values()))
+    if spec.n_points * per_point > MAX_ROWS:
+        raise SweepError(f"params: {spec.n_points} points x {per_point} values per point = "
+                         f"{spec.n_points * per_point:.4g} table rows exceed the limit of {MAX_ROWS:.4g}; "
+                         "fewer points or a coarser f_hz (refused before computing)", "params")
     units = {n: rig.parameters[n].unit for n in spec.names}
     manifest = {"format": "avis-sweep", "format_version": 1, "rig": rig.id, "rig_path": str(rig.path),
                 "rig_values": rig.values, "method": method, "spec": spec.describe(), "quantity": q.describe(),
@@ -1006,7 +1252,6 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
                 "coords": {k: np.asarray(v).tolist() for k, v in q.coords().items()}}
     manifest["fingerprint"] = _fingerprint(manifest)
     manifest["quantity_info"] = q.info()
-    columns = spec.columns()
 
     done_tables: list[pd.DataFrame] = []
     done_ids: set[int] = set()
@@ -1032,7 +1277,9 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
     todo = np.array([i for i in range(spec.n_points) if i not in done_ids], dtype=int)
     total, n_done = spec.n_points, len(done_ids)
     n_failed = sum(int(t.drop_duplicates("point")["error"].notna().sum()) for t in done_tables)
-    job = _Job(dataclasses.replace(model), q, ties, _model_key(model))  # a copy without the compiled function: it pickles
+    rules = {n: specs[n] for n in (*spec.names, *ties) if n in specs and specs[n].rule != "any"}
+    # a copy of the model without the compiled function: it pickles
+    job = _Job(dataclasses.replace(model), q, ties, _model_key(model), rules)
     t0 = time.perf_counter()
     computed = 0
 
@@ -1089,6 +1336,23 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
         finish()  # a valid partial result: the chunks done so far
         raise
     return finish()
+
+
+def _check_ties(spec: SweepSpec, specs: dict, rig) -> None:
+    """A tie target takes its source's values: they must obey the target's sign rule."""
+    by_name = {p.name: p for p in (*spec.axes, *spec.distributions)}
+    for target, source in spec.ties.items():
+        if target not in specs:
+            continue
+        where = f"tie '{target}={source}' (rule of '{target}')"
+        p = by_name.get(source)
+        unit = rig.parameters[source].unit
+        if p is None:
+            _check_rule([rig.values[source]], specs[target], where, f"value of '{source}'", unit)
+        elif isinstance(p, Axis):
+            _check_rule(p.values, specs[target], where, f"value of '{source}'", unit)
+        else:
+            _check_distribution(dataclasses.replace(p, name=target), specs[target])
 
 
 # ------------------------------------------------------------------------ summaries & CLI
@@ -1151,6 +1415,10 @@ def sweep_command(rig: str, params: Sequence[str], quantity: str, out, scheduler
     ``"START:STOP:STEP"`` frequency grid for L2 / closed_loop.  Prints a summary (with
     ``sample``: the distribution of stability margin and peak transmissibility).
     """
+    params = _v.string_list(params, "params", error=SweepError)
+    ties = _v.string_list(ties, "ties", error=SweepError)
+    if f_hz is not None and not isinstance(f_hz, str):
+        raise SweepError(f"f_hz: expected 'START:STOP:STEP' (Hz), got {f_hz!r:.60}", "f_hz")
     options: dict[str, Any] = {}
     if f_hz is not None:
         options["f_hz"] = f_hz
@@ -1159,8 +1427,8 @@ def sweep_command(rig: str, params: Sequence[str], quantity: str, out, scheduler
     tie_map = {}
     for t in ties:
         target, _, source = t.partition("=")
-        if not source:
-            raise SweepError(f"tie '{t}': expected TARGET=SOURCE")
+        if not source.strip() or not target.strip():
+            raise SweepError(f"ties: '{t}' is not TARGET=SOURCE", "ties")
         tie_map[target.strip()] = source.strip()
     res = run_sweep(rig, list(params), quantity, out=out, sample=sample, seed=seed, ties=tie_map,
                     chunk_size=chunk_size, scheduler=scheduler, workers=workers,

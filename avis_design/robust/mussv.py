@@ -57,6 +57,16 @@ solver accuracy.
 Lower bound certificate: ``delta`` is structured, ``sigma_max(delta) = 1/lower``
 and ``I - M delta`` is singular (``delta_residual`` = its smallest singular value,
 relative to ``1 + ||M delta||``, is checked to be below ``1e-7``).
+
+Scale: mu is homogeneous, ``mu(c M) = |c| mu(M)``.  A point whose largest entry lies
+outside ``[2^-30, 2^30]`` is computed for ``M / c`` with ``c`` a power of two (exact in
+floating point) and the bounds, ``G`` and ``delta`` are scaled back; ``D`` is unchanged.
+
+Arguments are checked on entry (:mod:`avis_design.validate`): ``M`` finite (entries
+``max(|Re|, |Im|)`` in ``[1e-300, 1e300]`` or exactly zero, so the scaled-back bounds stay
+finite), frequencies finite and >= 0, ``blk`` a valid structure of ``M``'s shape, ``tol``
+in (0, 0.5], integer ``n_starts``/``seed``, bool flags; a bad argument raises
+:class:`~avis_design.validate.InputError` naming it.
 """
 from __future__ import annotations
 
@@ -68,6 +78,9 @@ from typing import Optional
 import numpy as np
 import scipy.optimize as sopt
 
+from avis_design import validate as _v
+from avis_design.validate import InputError
+
 from .blocks import BlockStructure
 
 __all__ = ["MuResult", "mussv", "mu_plot", "robust_stability_margin"]
@@ -77,6 +90,8 @@ _FACE_SEARCH_MAX = 6  # exhaustive 2-face search for <= this many real scalars
 _KAPPA = 1e6  # bound on |G| (after preconditioning) in the LMI normalisation
 _LOW_FLOOR = 1e-8  # lower bounds below this fraction of sigma_max(M) are reported as 0
 _D_FLOOR = 1e-7  # D_right >= _D_FLOOR I and trace(D_right) = m (after preconditioning)
+_M_MAX, _M_MIN = 1e300, 1e-300  # accepted range of max |M| per point (or exactly 0)
+_SCALE_FREE = 30  # points with max |M| in [2^-30, 2^30] are computed unscaled
 
 
 # =========================================================================== result
@@ -128,8 +143,12 @@ class MuResult:
 
 
 # ==================================================================== input handling
+def _omega(omega, name="omega"):
+    return _v.frequencies(omega, name, allow_zero=True, increasing=False)
+
+
 def _coerce(M, omega):
-    """Return (Ms (nw,n,m) complex, omega or None)."""
+    """Return (Ms (nw,n,m) complex, omega or None); InputError naming ``M``/``omega``."""
     try:  # python-control is a project dependency (FRD / LTI inputs)
         import control as ct
     except ImportError:  # pragma: no cover
@@ -138,35 +157,54 @@ def _coerce(M, omega):
         data = getattr(M, "frdata", None)
         if data is None:  # pragma: no cover - older python-control
             data = M.fresp
-        data = np.asarray(data, dtype=complex)
+        data = _v.array(data, "M (frequency response data)", ndim=(1, 3), complex_ok=True)
         if data.ndim == 1:
             data = data.reshape(1, 1, -1)
-        w = np.asarray(M.omega, dtype=float).ravel()
-        return np.moveaxis(data, -1, 0).copy(), w
-    if ct is not None and isinstance(M, ct.LTI):
+        w = _omega(np.asarray(M.omega, dtype=float).ravel(), "M.omega")
+        A = np.moveaxis(data.astype(complex), -1, 0).copy()
+    elif ct is not None and isinstance(M, ct.LTI):
         if omega is None:
-            raise ValueError("an LTI system M needs omega= (frequency grid, rad/s)")
-        w = np.atleast_1d(np.asarray(omega, dtype=float))
-        fr = ct.frequency_response(M, w)
+            raise InputError("omega: an LTI system M needs omega= (frequency grid, rad/s)", "omega")
+        w = _omega(omega)
+        Ms = _v.lti(M, "M", max_abs=_M_MAX)
+        fr = ct.frequency_response(Ms, w)
         data = np.asarray(fr.frdata if hasattr(fr, "frdata") else fr.fresp, dtype=complex)
-        data = data.reshape(M.noutputs, M.ninputs, -1)
-        return np.moveaxis(data, -1, 0).copy(), w
-    A = np.asarray(M)
-    if A.dtype == object:
-        raise ValueError("M must be a numeric array, a FrequencyResponseData or an LTI system")
-    A = A.astype(complex)
-    if A.ndim == 0:
-        A = A.reshape(1, 1, 1)
-    elif A.ndim == 2:
-        A = A[None]
-    elif A.ndim != 3:
-        raise ValueError(f"M must be (n, m) or (nw, n, m); got shape {A.shape}")
-    if not np.all(np.isfinite(A)):
-        raise ValueError("M contains non-finite entries")
-    w = None if omega is None else np.atleast_1d(np.asarray(omega, dtype=float))
-    if w is not None and len(w) != A.shape[0]:
-        raise ValueError(f"omega has {len(w)} points but M has {A.shape[0]}")
+        data = data.reshape(Ms.noutputs, Ms.ninputs, -1)
+        A = np.moveaxis(data, -1, 0).copy()
+        if not np.all(np.isfinite(A)):
+            raise InputError("M: the frequency response is not finite on omega (a pole on the grid?)", "M")
+    else:
+        if isinstance(M, (str, bytes)) or np.asarray(M).dtype == object:
+            raise InputError("M: must be a numeric array, a FrequencyResponseData or an LTI system", "M")
+        A = _v.array(M, "M", ndim=(0, 2, 3), complex_ok=True).astype(complex)
+        if A.ndim == 0:
+            A = A.reshape(1, 1, 1)
+        elif A.ndim == 2:
+            A = A[None]
+        w = None if omega is None else _omega(omega)
+        if w is not None and len(w) != A.shape[0]:
+            raise InputError(f"omega: has {len(w)} points but M has {A.shape[0]}", "omega")
+    if A.shape[0] == 0:
+        raise InputError("M: no frequency points", "M")
+    big = _max_abs(A)
+    if np.any(big > _M_MAX) or np.any((big > 0) & (big < _M_MIN)):
+        k = int(np.flatnonzero((big > _M_MAX) | ((big > 0) & (big < _M_MIN)))[0])
+        raise InputError(f"M: largest entry at point {k} is {big[k]:.3g}, outside [{_M_MIN:g}, {_M_MAX:g}] "
+                         "(the bounds would overflow); mu(c M) = |c| mu(M): rescale M", "M")
     return A, w
+
+
+def _max_abs(A):
+    """Per point ``max(|Re|, |Im|)`` (no overflow in ``abs``)."""
+    return np.maximum(np.abs(A.real).max(axis=(1, 2), initial=0.0), np.abs(A.imag).max(axis=(1, 2), initial=0.0))
+
+
+def _scale_of(Mk) -> float:
+    """Power of two ``c`` with ``max |M / c|`` in [0.5, 1), or 1 when no scaling is needed."""
+    big = float(_max_abs(Mk[None])[0])
+    if big == 0.0 or 2.0 ** -_SCALE_FREE <= big <= 2.0 ** _SCALE_FREE:
+        return 1.0
+    return float(np.ldexp(1.0, int(np.frexp(big)[1])))
 
 
 # ====================================================================== upper bound
@@ -1136,14 +1174,23 @@ def mussv(M, blk, *, method: str = "lmi", tol: float = 1e-6, omega=None,
     Returns
     -------
     MuResult
+
+    Raises
+    ------
+    InputError (a ValueError) naming the argument: see the module docstring.
     """
-    if method not in ("lmi", "osborne"):
-        raise ValueError(f"method must be 'lmi' or 'osborne', got {method!r}")
-    if not tol > 0:
-        raise ValueError("tol must be positive")
-    bs = blk if isinstance(blk, BlockStructure) else BlockStructure(blk)
+    method = _v.choice(method, "method", ("lmi", "osborne"))
+    tol = _v.real(tol, "tol", positive=True, maximum=0.5)
+    n_starts = _v.integer(n_starts, "n_starts", minimum=1, maximum=1000)
+    seed = _v.integer(seed, "seed", minimum=0)
+    refine = _v.boolean(refine, "refine")
+    compute_lower = _v.boolean(compute_lower, "compute_lower")
+    bs = _block_structure(blk)
     Ms, w = _coerce(M, omega)
-    bs.check_matrix(Ms)
+    try:
+        bs.check_matrix(Ms)
+    except ValueError as exc:
+        raise InputError(f"M: {exc}", "M") from None
     nw, n, m = Ms.shape
     rng = np.random.default_rng(seed)
     upper = np.zeros(nw)
@@ -1156,7 +1203,8 @@ def mussv(M, blk, *, method: str = "lmi", tol: float = 1e-6, omega=None,
     lmi = None
     nsolves = 0
     for k in range(nw):
-        Mk = Ms[k]
+        c = _scale_of(Ms[k])
+        Mk = Ms[k] / c  # exact: c is a power of two
         if compute_lower:
             low, Delta, res, state = _lower_stage1(Mk, bs, rng, n_starts=n_starts)
         else:
@@ -1183,24 +1231,42 @@ def mussv(M, blk, *, method: str = "lmi", tol: float = 1e-6, omega=None,
             DL, DR = DL / sc, DR / sc
             if G is not None:
                 G = G / sc
-        upper[k] = ub
+        upper[k] = ub * c
         gap_tol = max(10 * tol, 1e-9)
         if compute_lower and refine and ub - low > gap_tol * ub:
             low, Delta, res = _lower_stage2(Mk, bs, rng, low, Delta, res, state, ub, gap_tol)
-        lower[k], resid[k] = low, res
+        if low > ub * (1 + 1e-6) + 1e-12 * max(1.0, np.linalg.norm(Mk, 2)):
+            raise RuntimeError(
+                f"mussv internal check failed at point {k}: lower {low * c:.9g} > "
+                f"upper {ub * c:.9g}"
+            )
+        lower[k], resid[k] = low * c, res
         if Delta is not None:
-            deltas[k] = Delta
+            deltas[k] = Delta / c
         DLs[k], DRs[k] = DL, DR
         if Gs is not None and G is not None:
-            Gs[k] = G
-        if lower[k] > upper[k] * (1 + 1e-6) + 1e-12 * max(1.0, np.linalg.norm(Mk, 2)):
-            raise RuntimeError(
-                f"mussv internal check failed at point {k}: lower {lower[k]:.9g} > "
-                f"upper {upper[k]:.9g}"
-            )
+            Gs[k] = G * c
     return MuResult(upper=upper, lower=lower, D_left=DLs, D_right=DRs, G=Gs, delta=deltas,
                     delta_residual=resid, blk=bs, method=method, omega=w,
                     info={"lmi_solves": nsolves})
+
+
+def _block_structure(blk) -> BlockStructure:
+    """``blk`` as BlockStructure; its ValueErrors become InputError naming ``blk``."""
+    if isinstance(blk, BlockStructure):
+        return blk
+    if isinstance(blk, (str, bytes)):
+        raise InputError(f"blk: must be a K x 2 block structure, got {blk!r}", "blk")
+    try:
+        return BlockStructure(blk)
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"blk: {exc}", "blk") from None
+
+
+def _result(result) -> MuResult:
+    if not isinstance(result, MuResult):
+        raise InputError(f"result: must be a MuResult (from mussv), got {type(result).__name__}", "result")
+    return result
 
 
 # ========================================================================== helpers
@@ -1209,16 +1275,23 @@ def robust_stability_margin(result: MuResult) -> tuple[float, float]:
 
     The loop is robustly stable for all structured ``Delta`` with
     ``||Delta|| < k_lower = 1 / max(upper)``, and a destabilising ``Delta`` of size
-    ``k_upper = 1 / max(lower)`` exists.
+    ``k_upper = 1 / max(lower)`` exists.  ``result``: a :class:`MuResult` (InputError
+    otherwise).
     """
+    _result(result)
     mu_u, mu_l = float(np.max(result.upper)), float(np.max(result.lower))
     return (np.inf if mu_u == 0 else 1.0 / mu_u, np.inf if mu_l == 0 else 1.0 / mu_l)
 
 
 def mu_plot(result: MuResult, ax=None):
-    """Plot upper and lower bounds against frequency (log-log).  Returns the axes."""
+    """Plot upper and lower bounds against frequency (log-log).  Returns the axes.
+
+    ``result``: a :class:`MuResult`; ``ax``: a matplotlib Axes or None (InputError otherwise)."""
     import matplotlib.pyplot as plt  # lazy
 
+    _result(result)
+    if ax is not None and not hasattr(ax, "loglog"):
+        raise InputError(f"ax: must be a matplotlib Axes or None, got {type(ax).__name__}", "ax")
     if ax is None:
         _, ax = plt.subplots()
     x = result.omega if result.omega is not None else np.arange(1, len(result) + 1)

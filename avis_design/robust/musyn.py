@@ -21,6 +21,12 @@ block kinds are accepted; the iteration scales with :func:`iteration_structure`:
 scalars as complex (D-only scalings, no G fit) and repeated scalars ``[r, 0]``/``[-r, 0]``
 as full r x r blocks (scalar D instead of the allowed matrix D) -- both conservative; the
 final ``.mu`` uses the true (mixed, repeated) structure.
+
+Entry checks (:mod:`avis_design.validate`): ``P`` a continuous LTI system with finite
+matrices, ``blk`` a valid structure whose size matches ``P`` with ``nmeas``/``ncon``
+(integers >= 1), ``omega`` positive and strictly increasing, counts and tolerances in
+range, option dicts with known keys, step functions callable; a bad argument raises
+:class:`~avis_design.synthesis.hinfinity.SynthesisInputError` naming it.
 """
 from __future__ import annotations
 
@@ -28,15 +34,19 @@ import time
 from dataclasses import dataclass, field
 from typing import Optional
 
+import inspect
+
 import control
 import numpy as np
 
+from avis_design import validate as _v
 from avis_design.synthesis import hinfsyn, is_stable, lft_lower
-from avis_design.synthesis.hinfinity import SynthesisError
+from avis_design.synthesis.hinfinity import SynthesisError, SynthesisInputError
+from avis_design.synthesis.norms import MAX_ENTRY
 
 from .blocks import Block, BlockStructure
 from .dfit import fit_magnitude
-from .mussv import MuResult, mussv
+from .mussv import MuResult, _block_structure, mussv
 from .uncertainty import freqresp
 
 __all__ = ["MusynIteration", "MusynResult", "k_step", "mu_step", "d_fit_step", "scale_plant",
@@ -82,8 +92,35 @@ def _row(h: MusynIteration) -> str:
             f"{h.controller_states:>8d} {str(h.stable):>6} {h.seconds:>6.2f}")
 
 
+#: Largest iteration grid (points) musyn accepts.
+MAX_OMEGA = 100_000
+
+
+def _E(value, name, **kw):
+    """Shorthands raising SynthesisInputError."""
+    return _v.integer(value, name, error=SynthesisInputError, **kw)
+
+
+def _plant(P, name="P") -> control.StateSpace:
+    return _v.lti(P, name, continuous=True, max_abs=MAX_ENTRY, error=SynthesisInputError)
+
+
+def _blk(blk):
+    try:
+        return _block_structure(blk)
+    except _v.InputError as exc:
+        raise SynthesisInputError(str(exc), "blk") from None
+
+
+def _grid(omega, name="omega", min_points=1):
+    return _v.frequencies(omega, name, min_points=min_points, limit=MAX_OMEGA, error=SynthesisInputError)
+
+
 def default_omega(P, n: int = 60) -> np.ndarray:
-    """Log grid two decades around the plant's pole magnitudes (rad/s)."""
+    """Log grid two decades around the plant's pole magnitudes (rad/s); ``n`` points
+    (integer 2 .. 100000)."""
+    P = _plant(P)
+    n = _E(n, "n", minimum=2, maximum=MAX_OMEGA)
     p = np.abs(np.linalg.eigvals(np.asarray(control.ss(P).A, float))) if control.ss(P).nstates else np.array([1.0])
     p = p[p > 1e-6] if np.any(p > 1e-6) else np.array([1.0])
     return np.logspace(np.log10(p.min()) - 2, np.log10(p.max()) + 2, n)
@@ -118,12 +155,21 @@ def scale_plant(P, blk, dscales, nmeas: int, ncon: int) -> control.StateSpace:
     """``blkdiag(D_z, I_y) P blkdiag(D_w^-1, I_u)`` with ``dscales[i]`` (SISO, stable,
     minimum phase) on block ``i``'s ``c_i`` outputs and its inverse on its ``r_i`` inputs;
     the performance (last) block has scale 1 (``dscales`` has ``n_blocks - 1`` entries)."""
-    bs = BlockStructure(blk)
-    P = control.ss(P)
+    bs = _blk(blk)
+    P = _plant(P)
+    nmeas, ncon = _E(nmeas, "nmeas", minimum=1), _E(ncon, "ncon", minimum=1)
+    _check_size(P, bs, nmeas, ncon)
+    if isinstance(dscales, (str, bytes)) or not hasattr(dscales, "__len__") or len(dscales) != bs.n_blocks - 1:
+        raise SynthesisInputError(f"dscales: need one SISO D-scale per uncertainty block ({bs.n_blocks - 1}), "
+                                  f"got {dscales!r:.60}", "dscales")
     left, right = [], []
-    for b, d in zip(bs.blocks[:-1], dscales):
-        d = control.ss(d)
+    for i, (b, d) in enumerate(zip(bs.blocks[:-1], dscales)):
+        d = _plant(d, f"dscales[{i}]")
+        if d.ninputs != 1 or d.noutputs != 1:
+            raise SynthesisInputError(f"dscales[{i}]: must be SISO, got {d.noutputs}x{d.ninputs}", "dscales")
         Dd = float(np.asarray(d.D)[0, 0])
+        if Dd == 0:
+            raise SynthesisInputError(f"dscales[{i}]: needs a nonzero feedthrough (it is inverted)", "dscales")
         dinv = control.ss(d.A - d.B @ d.C / Dd, d.B / Dd, -d.C / Dd, 1.0 / Dd)
         left += [d] * b.cols
         right += [dinv] * b.rows
@@ -138,20 +184,35 @@ def scale_plant(P, blk, dscales, nmeas: int, ncon: int) -> control.StateSpace:
 
 
 def k_step(Ps, nmeas: int, ncon: int, **options):
-    """H-infinity K-step: :func:`avis_design.synthesis.hinfsyn` on the scaled plant."""
+    """H-infinity K-step: :func:`avis_design.synthesis.hinfsyn` on the scaled plant
+    (``options``: hinfsyn's keyword arguments; hinfsyn checks them)."""
     return hinfsyn(Ps, nmeas, ncon, **options)
 
 
 def mu_step(CL, blk, omega, **options) -> MuResult:
-    """mu upper bound (with D-scalings) of the closed loop ``CL`` (``w -> z``) over ``omega``."""
+    """mu upper bound (with D-scalings) of the closed loop ``CL`` (``w -> z``) over ``omega``
+    (finite, positive, strictly increasing)."""
+    CL = _plant(CL, "CL")
+    omega = _grid(omega)
     Mf = freqresp(CL, omega)
     return mussv(Mf, blk, omega=omega, **options)
 
 
 def d_fit_step(mu_res: MuResult, blk, omega, order: int, *, method: str = "ls") -> tuple[list, tuple]:
     """Fitted D-scales ``sqrt(d_i / d_perf)`` (one SISO ss per non-performance block)
-    from the ``D_left`` of a :class:`MuResult`; returns ``(scales, orders)``."""
-    bs = BlockStructure(blk)
+    from the ``D_left`` of a :class:`MuResult`; returns ``(scales, orders)``.
+    ``order``: integer >= 0, below the number of frequencies; ``method``: "ls" or "sb10yd"."""
+    if not isinstance(mu_res, MuResult):
+        raise SynthesisInputError(f"mu_res: must be a MuResult, got {type(mu_res).__name__}", "mu_res")
+    bs = _blk(blk)
+    omega = _grid(omega, min_points=2)
+    if len(omega) != len(mu_res.upper):
+        raise SynthesisInputError(f"omega: has {len(omega)} points, mu_res {len(mu_res.upper)}", "omega")
+    if mu_res.D_left.shape[1:] != (bs.m_shape[0],) * 2:
+        raise SynthesisInputError(f"blk: {bs.blk.tolist()} does not match mu_res's D scalings "
+                                  f"{mu_res.D_left.shape[1:]}", "blk")
+    order = _E(order, "order", minimum=0, maximum=len(omega) - 1)
+    method = _v.choice(method, "method", ("ls", "sb10yd"), error=SynthesisInputError)
     DL = mu_res.D_left
     perf = bs.m_rows(bs.n_blocks - 1)
     dp = np.real(DL[:, perf, perf][:, 0, 0])
@@ -192,18 +253,31 @@ def musyn(P, blk, nmeas: int, ncon: int, *, omega=None, max_iter: int = 10, fit_
     Returns
     -------
     MusynResult -- never a controller with an unstable closed loop (raises
-    ``SynthesisError`` if no K-step gave one).
+    ``SynthesisError`` if no K-step gave one).  A bad argument raises
+    :class:`SynthesisInputError` naming it (module docstring).
     """
-    bs = BlockStructure(blk)
-    P = control.ss(P)
-    nz, nw = bs.m_shape
-    if P.noutputs != nz + nmeas or P.ninputs != nw + ncon:
-        raise ValueError(f"P is {P.noutputs}x{P.ninputs}; blk {bs.blk.tolist()} with nmeas={nmeas}, "
-                         f"ncon={ncon} needs {nz + nmeas}x{nw + ncon}")
-    omega = default_omega(P) if omega is None else np.asarray(omega, float)
+    bs = _blk(blk)
+    P = _plant(P)
+    nmeas, ncon = _E(nmeas, "nmeas", minimum=1), _E(ncon, "ncon", minimum=1)
+    _check_size(P, bs, nmeas, ncon)
+    omega = default_omega(P) if omega is None else _grid(omega, min_points=2)
+    max_iter = _E(max_iter, "max_iter", minimum=1, maximum=1000)
+    fit_order = _E(fit_order, "fit_order", minimum=0, maximum=len(omega) - 1)
+    _v.boolean(verbose, "verbose", error=SynthesisInputError)
+    rel_tol = _v.real(rel_tol, "rel_tol", nonnegative=True, maximum=1.0, error=SynthesisInputError)
+    dense_factor = _E(dense_factor, "dense_factor", minimum=1, maximum=max(1, MAX_OMEGA // len(omega)))
+    fit_method = _v.choice(fit_method, "fit_method", ("ls", "sb10yd"), error=SynthesisInputError)
+    hinf_options = _options(hinf_options, "hinf_options", hinfsyn, ("P", "nmeas", "ncon"))
+    mussv_options = _options(mussv_options, "mussv_options", mussv, ("M", "blk", "omega"))
+    if steps is not None:
+        if not isinstance(steps, dict) or set(steps) - {"k", "mu", "dfit"}:
+            raise SynthesisInputError(f"steps: must be a dict with keys among 'k', 'mu', 'dfit', got {steps!r:.80}",
+                                      "steps")
+        for key, fn in steps.items():
+            if not callable(fn):
+                raise SynthesisInputError(f"steps['{key}']: must be callable, got {type(fn).__name__}", "steps")
     steps = {"k": k_step, "mu": mu_step, "dfit": d_fit_step, **(steps or {})}
-    hinf_options = hinf_options or {}
-    mussv_options = {"compute_lower": True, **(mussv_options or {})}
+    mussv_options = {"compute_lower": True, **mussv_options}
     bs_iter = iteration_structure(bs)
     history: list[MusynIteration] = []
     best = None  # (mu, K, CL, it, dscales)
@@ -255,6 +329,26 @@ def musyn(P, blk, nmeas: int, ncon: int, *, omega=None, max_iter: int = 10, fit_
               f"{mu:.5g} on {len(wd)} points; K has {K.nstates} states")
     return MusynResult(K=K, mu=mu, CL=CL, history=history, best_iteration=it_best, omega=omega,
                        omega_dense=wd, mu_dense=mdense, dscales=ds)
+
+
+def _check_size(P, bs: BlockStructure, nmeas: int, ncon: int) -> None:
+    nz, nw = bs.m_shape
+    if P.noutputs != nz + nmeas or P.ninputs != nw + ncon:
+        raise SynthesisInputError(f"P: is {P.noutputs}x{P.ninputs}; blk {bs.blk.tolist()} with nmeas={nmeas}, "
+                                  f"ncon={ncon} needs {nz + nmeas}x{nw + ncon}", "P")
+
+
+def _options(options, name: str, fn, fixed: tuple) -> dict:
+    """``options`` (None or a dict of ``fn``'s keyword arguments other than ``fixed``) as a dict."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise SynthesisInputError(f"{name}: must be a dict or None, got {type(options).__name__}", name)
+    known = [p for p in inspect.signature(fn).parameters if p not in fixed]
+    bad = [k for k in options if k not in known]
+    if bad:
+        raise SynthesisInputError(f"{name}: unknown option(s) {bad}; {fn.__name__} takes {known}", name)
+    return dict(options)
 
 
 # ---------------------------------------------------------------------- textbook example

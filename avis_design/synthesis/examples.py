@@ -9,12 +9,26 @@ from __future__ import annotations
 import control
 import numpy as np
 
+from avis_design import validate as _v
 from avis_design.synthesis.weights import makeweight, mixsyn_plant
 
 
 def random_generalized_plant(seed: int, n: int, m1: int, p1: int, m2: int, p2: int, d11: bool = True,
                              d22: bool = True) -> control.StateSpace:
-    """Random P with w (m1), u (m2) -> z (p1), y (p2); full-rank D12/D21 (generically A1-A4)."""
+    """Random P with w (m1), u (m2) -> z (p1), y (p2); full-rank D12/D21 (generically A1-A4).
+
+    ``seed`` and ``n`` are integers >= 0, the signal counts integers >= 1 (``m2 <= p1``,
+    ``p2 <= m1`` for the ranks), ``d11``/``d22`` bools; InputError naming the argument otherwise.
+    """
+    seed = _v.integer(seed, "seed", minimum=0)
+    n = _v.integer(n, "n", minimum=0, maximum=10_000)
+    m1, p1, m2, p2 = (_v.integer(v, k, minimum=1, maximum=10_000)
+                      for v, k in ((m1, "m1"), (p1, "p1"), (m2, "m2"), (p2, "p2")))
+    if m2 > p1:
+        raise _v.InputError(f"m2: D12 (p1 x m2) needs m2 <= p1 for full column rank, got m2={m2}, p1={p1}", "m2")
+    if p2 > m1:
+        raise _v.InputError(f"p2: D21 (p2 x m1) needs p2 <= m1 for full row rank, got p2={p2}, m1={m1}", "p2")
+    d11, d22 = _v.boolean(d11, "d11"), _v.boolean(d22, "d22")
     rng = np.random.default_rng(seed)
     A = rng.standard_normal((n, n))
     B = rng.standard_normal((n, m1 + m2))

@@ -37,6 +37,11 @@ Conventions
 * Controller ``u = K y`` (positive feedback convention of the LFT
   ``F_l(P, K)``), continuous time, units of ``P``'s signals.
 * State feedback (:func:`hinf_state_feedback`): ``u = -K x``.
+* Arguments are checked on entry (:mod:`avis_design.validate`): finite plant matrices
+  (entries up to :data:`~avis_design.synthesis.norms.MAX_ENTRY`), integer ``nmeas`` /
+  ``ncon`` (no bool or float), positive finite tolerances; a bad argument raises
+  :class:`SynthesisInputError` (a :class:`SynthesisError` and an
+  :class:`~avis_design.validate.InputError`) naming it.
 """
 
 from __future__ import annotations
@@ -48,10 +53,14 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
-from .norms import _is_discrete, as_ss, hinf_norm, is_stable
+from avis_design import validate as _v
+from avis_design.validate import InputError
+
+from .norms import MAX_ENTRY, _is_discrete, hinf_norm, is_stable
 
 __all__ = [
     "SynthesisError",
+    "SynthesisInputError",
     "HinfResult",
     "StateFeedbackResult",
     "hinfsyn",
@@ -64,6 +73,18 @@ __all__ = [
 
 class SynthesisError(ValueError):
     """The H-infinity problem is ill-posed or no valid controller was found."""
+
+
+class SynthesisInputError(SynthesisError, InputError):
+    """A synthesis function was given an argument it cannot use (``argument`` names it)."""
+
+
+def _plant_arg(P, name: str = "P") -> control.StateSpace:
+    return _v.lti(P, name, max_abs=MAX_ENTRY, error=SynthesisInputError)
+
+
+def _count(value, name: str) -> int:
+    return _v.integer(value, name, minimum=1, error=SynthesisInputError)
 
 
 # ----------------------------------------------------------------------------
@@ -97,8 +118,16 @@ def riccati_from_hamiltonian(H, *, axis_tol=1e-9, graph_rcond=1e-12):
     Returns ``X`` or ``None`` if the stabilising solution does not exist: an
     eigenvalue of ``H`` lies within ``axis_tol * ||Hb||_1`` (``Hb`` = diagonally
     balanced ``H``, same eigenvalues) of the imaginary
-    axis, or the stable subspace is not a graph (``rcond(U11) < graph_rcond``).
+    axis, or the stable subspace is not a graph (``rcond(U11) < graph_rcond``);
+    also ``None`` for an ``H`` with inf/NaN entries (a Hamiltonian formed at a level
+    where it overflowed).  ``H`` must be real, square and of even size, the
+    tolerances positive (SynthesisInputError otherwise).
     """
+    H = _v.array(H, "H", ndim=2, finite=False, error=SynthesisInputError)
+    if H.shape[0] != H.shape[1] or H.shape[0] % 2:
+        raise SynthesisInputError(f"H: must be square of even size 2n x 2n, got {H.shape}", "H")
+    axis_tol = _v.real(axis_tol, "axis_tol", positive=True, error=SynthesisInputError)
+    graph_rcond = _v.real(graph_rcond, "graph_rcond", positive=True, error=SynthesisInputError)
     n2 = H.shape[0]
     n = n2 // 2
     if n == 0:
@@ -137,9 +166,19 @@ def lft_lower(P, K, nmeas: int, ncon: int) -> control.StateSpace:
 
     Handles ``D22 != 0`` (raises :class:`SynthesisError` if ``I - D22 DK`` is
     singular, i.e. the loop is ill-posed).  Signal names of ``w`` and ``z``
-    are taken from ``P``.
+    are taken from ``P``.  ``K`` must be ``ncon x nmeas`` and share ``P``'s timebase
+    (SynthesisInputError otherwise).
     """
-    P, K = as_ss(P), as_ss(K)
+    P, K = _plant_arg(P, "P"), _plant_arg(K, "K")
+    nmeas, ncon = _count(nmeas, "nmeas"), _count(ncon, "ncon")
+    if ncon > P.ninputs or nmeas > P.noutputs:
+        raise SynthesisInputError(f"ncon/nmeas: P has {P.ninputs} inputs and {P.noutputs} outputs, "
+                                  f"got ncon={ncon}, nmeas={nmeas}", "ncon")
+    if K.ninputs != nmeas or K.noutputs != ncon:
+        raise SynthesisInputError(f"K: must map the {nmeas} measurements to the {ncon} controls "
+                                  f"({ncon}x{nmeas}), got {K.noutputs}x{K.ninputs}", "K")
+    if K.nstates and _is_discrete(P) != _is_discrete(K):
+        raise SynthesisInputError(f"K: sampling time {K.dt} does not match P's {P.dt}", "K")
     A, B, C, D = (np.asarray(M, dtype=float) for M in (P.A, P.B, P.C, P.D))
     Ak, Bk, Ck, Dk = (np.asarray(M, dtype=float) for M in (K.A, K.B, K.C, K.D))
     m1 = B.shape[1] - ncon
@@ -194,22 +233,23 @@ def check_plant(P, nmeas: int, ncon: int):
     """Check the standard H-infinity assumptions; raise SynthesisError if violated.
 
     Returns the partitioned matrices ``(A, B1, B2, C1, C2, D11, D12, D21, D22)``.
+    Bad arguments (non-finite or huge matrices, ``nmeas``/``ncon`` not integers >= 1)
+    raise :class:`SynthesisInputError`.
     """
-    P = as_ss(P)
+    P = _plant_arg(P, "P")
+    nmeas, ncon = _count(nmeas, "nmeas"), _count(ncon, "ncon")
     if _is_discrete(P):
-        raise SynthesisError(
-            "hinfsyn handles continuous-time plants only; discretise the controller "
-            "afterwards or design on the bilinear (Tustin) transform of the plant")
+        raise SynthesisInputError(
+            "P: hinfsyn handles continuous-time plants only; discretise the controller "
+            "afterwards or design on the bilinear (Tustin) transform of the plant", "P")
     A, B, C, D = (np.asarray(M, dtype=float) for M in (P.A, P.B, P.C, P.D))
     n = A.shape[0]
     m, p = B.shape[1], C.shape[0]
     if not (0 < ncon < m) or not (0 < nmeas < p):
-        raise SynthesisError(
-            f"need 0 < ncon < ninputs ({m}) and 0 < nmeas < noutputs ({p}): P must have "
+        raise SynthesisInputError(
+            f"ncon/nmeas: need 0 < ncon < ninputs ({m}) and 0 < nmeas < noutputs ({p}): P must have "
             f"at least one exogenous input w and one performance output z besides u and y; "
-            f"got ncon={ncon}, nmeas={nmeas}")
-    if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
-        raise SynthesisError("plant matrices contain inf/nan")
+            f"got ncon={ncon}, nmeas={nmeas}", "ncon" if not 0 < ncon < m else "nmeas")
     m1, p1 = m - ncon, p - nmeas
     B1, B2 = B[:, :m1], B[:, m1:]
     C1, C2 = C[:p1], C[p1:]
@@ -475,8 +515,15 @@ def hinfsyn(P, nmeas: int, ncon: int, *, gamma_tol: float = 1e-3,
     SynthesisError : rank / stabilisability / detectability / imaginary-axis
         zero violations (with a hint what to change), no feasible gamma below
         1e12, or a controller that fails the final verification.
+    SynthesisInputError : (a SynthesisError) a bad argument, named: ``P`` with
+        inf/NaN or entries above 1e150, ``nmeas``/``ncon`` not integers in range,
+        ``gamma_tol`` not positive finite, ``gamma_max`` not positive finite or None.
     """
-    P = as_ss(P)
+    P = _plant_arg(P, "P")
+    nmeas, ncon = _count(nmeas, "nmeas"), _count(ncon, "ncon")
+    gamma_tol = _v.real(gamma_tol, "gamma_tol", positive=True, error=SynthesisInputError)
+    if gamma_max is not None:
+        gamma_max = _v.real(gamma_max, "gamma_max", positive=True, error=SynthesisInputError)
     parts = check_plant(P, nmeas, ncon)
     N = _normalise(*parts)
     gd = _gamma_d(N)
@@ -604,11 +651,30 @@ def hinf_state_feedback(A, B1, B2, C1, D12, gamma: float | None = None, *,
     the optimal level.  The result is verified: the closed loop
     ``(A - B2 K, B1, C1 - D12 K)`` is stable and its recomputed norm is at
     most ``gamma_design * (1 + gamma_tol)``; otherwise SynthesisError.
+
+    Arguments (SynthesisInputError naming the bad one): finite real matrices (1-D
+    arrays are read as rows, ``np.atleast_2d``) with entries up to 1e150 and shapes
+    ``A`` n x n, ``B1`` n x m1, ``B2`` n x m2, ``C1`` p x n, ``D12`` p x m2; ``gamma``
+    None or positive finite; ``gamma_tol`` positive finite.
     """
-    A, B1, B2, C1, D12 = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B1, B2, C1, D12))
+    mats = {}
+    for label, M in (("A", A), ("B1", B1), ("B2", B2), ("C1", C1), ("D12", D12)):
+        M = _v.array(M, label, ndim=(0, 1, 2), max_abs=MAX_ENTRY, error=SynthesisInputError)
+        mats[label] = np.atleast_2d(M)
+    A, B1, B2, C1, D12 = (mats[k] for k in ("A", "B1", "B2", "C1", "D12"))
     n = A.shape[0]
+    if A.shape != (n, n):
+        raise SynthesisInputError(f"A: must be square, got {A.shape}", "A")
+    for label, M in (("B1", B1), ("B2", B2)):
+        if M.shape[0] != n:
+            raise SynthesisInputError(f"{label}: must have {n} rows (A is {n}x{n}), got {M.shape}", label)
+    if C1.shape[1] != n:
+        raise SynthesisInputError(f"C1: must have {n} columns (A is {n}x{n}), got {C1.shape}", "C1")
+    if gamma is not None:
+        gamma = _v.real(gamma, "gamma", positive=True, error=SynthesisInputError)
+    gamma_tol = _v.real(gamma_tol, "gamma_tol", positive=True, error=SynthesisInputError)
     if D12.shape != (C1.shape[0], B2.shape[1]):
-        raise SynthesisError(f"D12 must be {C1.shape[0]}x{B2.shape[1]}, got {D12.shape}")
+        raise SynthesisInputError(f"D12: must be {C1.shape[0]}x{B2.shape[1]}, got {D12.shape}", "D12")
     s = np.linalg.svd(D12, compute_uv=False)
     if D12.shape[0] < D12.shape[1] or s[-1] <= 1e-10 * max(1.0, s[0]):
         raise SynthesisError("D12 is not full column rank: penalise every control input in z "

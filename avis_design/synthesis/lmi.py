@@ -52,7 +52,10 @@ import cvxpy as cp
 import numpy as np
 import scipy.linalg as sla
 
-from .norms import _is_discrete, as_ss
+from avis_design import validate as _v
+
+from .hinfinity import SynthesisInputError
+from .norms import MAX_ENTRY, _is_discrete
 
 __all__ = ["hinf_norm_lmi", "hinf_synthesis_lmi_gamma", "LMIError"]
 
@@ -104,9 +107,11 @@ def hinf_norm_lmi(sys, *, eps: float = 1e-9, solver: str | None = None) -> float
     """H-infinity norm of a stable system from the bounded real lemma (cvxpy).
 
     Returns the minimal ``gamma`` (same units as ``sys``).  Raises
-    :class:`LMIError` if the SDP is infeasible (e.g. ``sys`` unstable).
+    :class:`LMIError` if the SDP is infeasible (e.g. ``sys`` unstable); InputError for a
+    ``sys`` with inf/NaN or entries above 1e150, or ``eps`` not positive finite.
     """
-    sys = as_ss(sys)
+    sys = _v.lti(sys, "sys", max_abs=MAX_ENTRY)
+    eps = _v.real(eps, "eps", positive=True)
     A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
     if n == 0:
@@ -144,8 +149,13 @@ def hinf_synthesis_lmi_gamma(P, nmeas: int, ncon: int, *, eps: float = 1e-8,
     ``P`` is the generalized plant with inputs ``[w; u]`` (last ``ncon`` are
     ``u``) and outputs ``[z; y]`` (last ``nmeas`` are ``y``), continuous time.
     Returns the minimal ``gamma`` over full-order stabilising controllers.
+    Bad arguments (``P`` with inf/NaN, ``nmeas``/``ncon`` not integers >= 1, ``eps`` not
+    positive finite) raise :class:`~avis_design.synthesis.hinfinity.SynthesisInputError`.
     """
-    P = as_ss(P)
+    P = _v.lti(P, "P", max_abs=MAX_ENTRY, error=SynthesisInputError)
+    nmeas = _v.integer(nmeas, "nmeas", minimum=1, error=SynthesisInputError)
+    ncon = _v.integer(ncon, "ncon", minimum=1, error=SynthesisInputError)
+    eps = _v.real(eps, "eps", positive=True, error=SynthesisInputError)
     if _is_discrete(P):
         raise NotImplementedError("hinf_synthesis_lmi_gamma: continuous-time plants only")
     A, B, C, D = (np.asarray(M, dtype=float) for M in (P.A, P.B, P.C, P.D))
@@ -153,7 +163,9 @@ def hinf_synthesis_lmi_gamma(P, nmeas: int, ncon: int, *, eps: float = 1e-8,
     m1 = B.shape[1] - ncon
     p1 = C.shape[0] - nmeas
     if m1 < 1 or p1 < 1:
-        raise ValueError("plant needs at least one exogenous input and one performance output")
+        raise SynthesisInputError("ncon/nmeas: plant needs at least one exogenous input and one performance "
+                                  f"output besides u and y; got ncon={ncon}, nmeas={nmeas} for a "
+                                  f"{P.noutputs}x{P.ninputs} P", "ncon" if m1 < 1 else "nmeas")
     B1, B2 = B[:, :m1], B[:, m1:]
     C1, C2 = C[:p1, :], C[p1:, :]
     D11, D12, D21 = D[:p1, :m1], D[:p1, m1:], D[p1:, :m1]

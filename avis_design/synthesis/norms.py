@@ -23,6 +23,10 @@ Conventions and units
   ``dt`` (s): the peak frequency is returned in rad/s, i.e. ``theta / dt``
   with ``theta`` in rad/sample in ``[0, pi]``; when ``dt is True``
   (unspecified sampling time) it is returned in rad/sample.
+* Inputs are checked (:mod:`avis_design.validate`): systems must have finite matrices
+  (transfer functions: finite coefficients, checked before the conversion), tolerances
+  and frequencies must be finite; violations raise :class:`~avis_design.validate.InputError`
+  naming the argument.
 * Unstable systems (and systems with poles on the stability boundary) have an
   infinite H-infinity norm: :func:`hinf_norm` *returns* ``(inf, w)`` with
   ``w`` the frequency of the least stable pole ``p`` (continuous: ``|Im p|``;
@@ -37,18 +41,25 @@ import math
 import control
 import numpy as np
 
+from avis_design import validate as _v
+
 __all__ = ["hinf_norm", "is_stable", "as_ss", "sigma_max", "freqresp_sigma"]
 
 
-def as_ss(sys) -> control.StateSpace:
-    """Return ``sys`` as a ``control.StateSpace`` (static gains allowed)."""
+def as_ss(sys, name: str = "sys") -> control.StateSpace:
+    """Return ``sys`` as a ``control.StateSpace`` (static gains allowed).
+
+    Transfer-function coefficients must be finite (checked before the conversion, which
+    would not return on NaN); state-space matrices are passed through unchecked (use
+    :func:`avis_design.validate.lti` for that).  Raises InputError naming ``name``.
+    """
     if isinstance(sys, control.StateSpace):
         return sys
-    if isinstance(sys, control.TransferFunction):
-        return control.tf2ss(sys)
-    arr = np.atleast_2d(np.asarray(sys, dtype=float))
-    return control.ss(np.zeros((0, 0)), np.zeros((0, arr.shape[1])),
-                      np.zeros((arr.shape[0], 0)), arr)
+    return _v.lti(sys, name, finite=False)
+
+
+#: Largest matrix entry the Hamiltonian methods accept (they form products of entries).
+MAX_ENTRY = 1e150
 
 
 def _is_discrete(sys) -> bool:
@@ -61,9 +72,11 @@ def is_stable(sys, margin: float = 0.0) -> bool:
 
     Continuous time: ``max Re(p) < -margin`` (margin in 1/s).
     Discrete time: ``max |p| < 1 - margin``.
-    A system without states is stable.
+    A system without states is stable.  ``sys`` must have finite matrices, ``margin``
+    be finite (InputError otherwise).
     """
-    sys = as_ss(sys)
+    sys = _v.lti(sys, "sys")
+    margin = _v.real(margin, "margin")
     A = np.asarray(sys.A, dtype=float)
     if A.size == 0:
         return True
@@ -76,7 +89,23 @@ def is_stable(sys, margin: float = 0.0) -> bool:
 
 
 def sigma_max(A, B, C, D, s: complex) -> float:
-    """Largest singular value of ``C (sI - A)^-1 B + D`` at complex ``s``."""
+    """Largest singular value of ``C (sI - A)^-1 B + D`` at complex ``s``.
+
+    ``A`` (n x n), ``B`` (n x m), ``C`` (p x n), ``D`` (p x m) finite real, ``s`` finite.
+    """
+    A = _v.array(A, "A", ndim=2)
+    n = A.shape[0]
+    A = _v.array(A, "A", shape=(n, n))
+    B = _v.array(B, "B", shape=(n, None))
+    C = _v.array(C, "C", shape=(None, n))
+    D = _v.array(D, "D", shape=(C.shape[0], B.shape[1]))
+    if isinstance(s, (bool, np.bool_, str)) or not isinstance(s, (complex, float, int, np.number)) \
+            or not np.isfinite(complex(s)):
+        raise _v.InputError(f"s: must be a finite complex number, got {s!r}", "s")
+    return _sigma_max(A, B, C, D, complex(s))
+
+
+def _sigma_max(A, B, C, D, s: complex) -> float:
     n = A.shape[0]
     if n == 0:
         G = D.astype(complex)
@@ -91,11 +120,11 @@ def freqresp_sigma(sys, omega) -> np.ndarray:
     """Largest singular value of the frequency response at ``omega`` (rad/s).
 
     Discrete systems are evaluated at ``z = exp(j omega dt)``.  Used for
-    frequency-sweep lower bounds.
+    frequency-sweep lower bounds.  ``omega``: finite real scalar or 1-D array (any order).
     """
-    sys = as_ss(sys)
+    sys = _v.lti(sys, "sys")
     A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
-    omega = np.atleast_1d(np.asarray(omega, dtype=float))
+    omega = np.atleast_1d(_v.array(omega, "omega", ndim=(0, 1)))
     out = np.empty(omega.shape)
     if _is_discrete(sys):
         dt = 1.0 if sys.dt is True else float(sys.dt)
@@ -103,7 +132,7 @@ def freqresp_sigma(sys, omega) -> np.ndarray:
     else:
         pts = 1j * omega
     for i, s in enumerate(pts):
-        out[i] = sigma_max(A, B, C, D, s)
+        out[i] = _sigma_max(A, B, C, D, s)
     return out
 
 
@@ -159,7 +188,7 @@ def _hinf_continuous(A, B, C, D, rtol, max_iter=200):
         lo, hi = np.log10(max(r[r > 0].min(), 1e-12)) - 1, np.log10(r.max()) + 1
         cand += list(np.logspace(lo, hi, 12))
     cand = np.unique(np.asarray(cand))
-    gains = np.array([sigma_max(A, B, C, D, 1j * w) for w in cand])
+    gains = np.array([_sigma_max(A, B, C, D, 1j * w) for w in cand])
     k = int(np.argmax(gains))
     lb, wpk = float(gains[k]), float(cand[k])
     if sD >= lb:
@@ -178,9 +207,9 @@ def _hinf_continuous(A, B, C, D, rtol, max_iter=200):
             mids = w
         else:
             mids = 0.5 * (w[:-1] + w[1:])
-        g_m = np.array([sigma_max(A, B, C, D, 1j * x) for x in mids])
+        g_m = np.array([_sigma_max(A, B, C, D, 1j * x) for x in mids])
         # also evaluate the crossing points themselves (tangency cases)
-        g_w = np.array([sigma_max(A, B, C, D, 1j * x) for x in w])
+        g_w = np.array([_sigma_max(A, B, C, D, 1j * x) for x in w])
         allw = np.concatenate([mids, w])
         allg = np.concatenate([g_m, g_w])
         j = int(np.argmax(allg))
@@ -209,8 +238,12 @@ def hinf_norm(sys, *, rtol: float = 1e-6):
         ``w -> inf``, i.e. at the feedthrough ``D``; ``pi / dt`` is the
         Nyquist frequency for discrete systems).  For unstable systems
         ``(inf, |Im p|)`` of the least stable pole ``p`` is returned.
+
+    Raises InputError for non-finite matrices, entries above 1e150 (the Hamiltonian
+    squares them) or ``rtol`` outside (0, 1).
     """
-    sys = as_ss(sys)
+    sys = _v.lti(sys, "sys", max_abs=MAX_ENTRY)
+    rtol = _v.real(rtol, "rtol", positive=True, maximum=1.0)
     A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
     if B.shape[1] == 0 or C.shape[0] == 0:
         return 0.0, 0.0

@@ -35,12 +35,16 @@ from typing import Mapping, Sequence
 import control
 import numpy as np
 
+from avis_design import validate as _v
+from avis_design.validate import InputError
+
+from .norms import MAX_ENTRY
 from .weights import WeightError, check_weight
 
 __all__ = ["PlantError", "SignalNameError", "RankError", "GeneralizedPlant", "generalized_plant", "avis_plant"]
 
 
-class PlantError(ValueError):
+class PlantError(InputError):
     """A generalized plant that cannot be built (base class)."""
 
 
@@ -101,10 +105,22 @@ def generalized_plant(rig_ss: control.StateSpace, *, controls: Sequence[str], me
 
     Every rig input must be a control or a disturbance (unused inputs are an error: say
     which is meant).  Raises :class:`SignalNameError`, :class:`WeightError` (improper /
-    unstable weights) and :class:`RankError`, all ``ValueError``.
+    unstable weights) and :class:`RankError`, all ``ValueError``; a bad argument (``rig_ss``
+    not a finite StateSpace, names not a sequence of strings, weights not a mapping, a
+    non-bool ``check_ranks``) raises :class:`PlantError` naming it.
     """
+    if not isinstance(rig_ss, control.StateSpace):
+        raise PlantError(f"rig_ss: must be a control.StateSpace with named signals, got {type(rig_ss).__name__}",
+                         "rig_ss")
+    rig_ss = _v.lti(rig_ss, "rig_ss", max_abs=MAX_ENTRY, error=PlantError)
+    controls = _v.string_list(controls, "controls", allow_empty=False, error=PlantError)
+    measurements = _v.string_list(measurements, "measurements", allow_empty=False, error=PlantError)
+    for label, m in (("performance", performance), ("control_weights", control_weights),
+                     ("disturbances", disturbances), ("input_disturbances", input_disturbances), ("noise", noise)):
+        if not isinstance(m, Mapping):
+            raise PlantError(f"{label}: must be a mapping {{signal name: weight}}, got {type(m).__name__}", label)
+    _v.boolean(check_ranks, "check_ranks", error=PlantError)
     rin, rout = list(rig_ss.input_labels), list(rig_ss.output_labels)
-    controls, measurements = list(controls), list(measurements)
     _check_names("controls (rig inputs)", controls, rin)
     _check_names("disturbances (rig inputs)", list(disturbances), rin)
     _check_names("input_disturbances (controls)", list(input_disturbances), controls)
@@ -206,8 +222,12 @@ def avis_plant(model, *, payload: Sequence[str], measurements: Sequence[str], co
     of ``stage-on-avis``), and are dropped if ``force_weight`` is None.
     The rig state space uses ``floor="displacement"`` (no floor integrator states, which
     would be uncontrollable), so measurements must be positions or velocities.
+    ``payload``, ``measurements``, ``controls``: non-empty sequences of names (a bare
+    string is refused: PlantError naming the argument).
     """
-    controls = list(controls)
+    payload = _v.string_list(payload, "payload", allow_empty=False, error=PlantError)
+    measurements = _v.string_list(measurements, "measurements", allow_empty=False, error=PlantError)
+    controls = _v.string_list(controls, "controls", allow_empty=False, error=PlantError)
     unknown = [c for c in controls if c not in model.inputs]
     if unknown:
         raise SignalNameError(f"controls {unknown} not found; available actuators: {list(model.inputs)}")

@@ -21,6 +21,9 @@ Conventions and units
   (weighted sensitivity), ``z2 = W2 u`` (weighted control effort, KS),
   ``z3 = W3 G u`` (weighted complementary sensitivity); the controller closes
   ``u = K e``.
+* Bad arguments raise :class:`WeightError` (an :class:`~avis_design.validate.InputError`)
+  naming the argument: non-finite gains or coefficients (transfer functions are checked
+  before any conversion), non-integer orders, discrete or unstable weights.
 """
 
 from __future__ import annotations
@@ -31,12 +34,15 @@ import control
 import numpy as np
 from scipy.optimize import brentq
 
-from .norms import _is_discrete, as_ss
+from avis_design import validate as _v
+from avis_design.validate import InputError
+
+from .norms import MAX_ENTRY, _is_discrete, as_ss
 
 __all__ = ["WeightError", "makeweight", "check_weight", "mixsyn_plant"]
 
 
-class WeightError(ValueError):
+class WeightError(InputError):
     """A weight is not a proper, stable, finite LTI system, or bad weight specs."""
 
 
@@ -70,20 +76,15 @@ def makeweight(dc_gain: float, crossover_rad_s: float, hf_gain: float,
     performance weight W1 on S) or ``dc < mag < hf`` (high-pass, e.g. a
     control-effort weight W2 or a robustness weight W3 on T); otherwise
     :class:`WeightError`.
-    Gains must be finite and >= 0, ``crossover_rad_s`` > 0.
+    Gains must be finite and >= 0, ``crossover_rad_s`` > 0 (all finite real numbers),
+    ``order`` an integer from 1 to 64 (bool and float refused).
     Returns a continuous-time ``control.TransferFunction``.
     """
-    dc, wc, hf = float(dc_gain), float(crossover_rad_s), float(hf_gain)
-    if not all(math.isfinite(v) for v in (dc, wc, hf, mag)):
-        raise WeightError("makeweight: gains and crossover frequency must be finite")
-    if dc < 0 or hf < 0 or mag <= 0:
-        raise WeightError("makeweight: dc_gain and hf_gain must be >= 0 and mag > 0 "
-                          f"(got dc={dc}, hf={hf}, mag={mag})")
-    if wc <= 0:
-        raise WeightError(f"makeweight: crossover_rad_s must be > 0 (got {wc})")
-    if int(order) != order or order < 1:
-        raise WeightError(f"makeweight: order must be a positive integer (got {order})")
-    order = int(order)
+    dc = _v.real(dc_gain, "dc_gain", nonnegative=True, error=WeightError)
+    wc = _v.real(crossover_rad_s, "crossover_rad_s", positive=True, error=WeightError)
+    hf = _v.real(hf_gain, "hf_gain", nonnegative=True, error=WeightError)
+    mag = _v.real(mag, "mag", positive=True, error=WeightError)
+    order = _v.integer(order, "order", minimum=1, maximum=64, error=WeightError)
     if (mag - dc) * (mag - hf) >= 0:
         raise WeightError(
             f"makeweight: gains must straddle the crossover magnitude {mag}: need "
@@ -129,14 +130,20 @@ def check_weight(W, name: str = "W") -> control.StateSpace:
     Raises :class:`WeightError` if ``W`` is improper (a transfer function with
     numerator degree > denominator degree), discrete-time, has non-finite
     coefficients, or is not strictly stable (a pole with Re >= 0 -- e.g. a
-    pure integrator; shift it to ``s + eps``).  Scalars are accepted as static
-    weights.
+    pure integrator; shift it to ``s + eps``).  Scalars and real arrays are accepted
+    as static weights (bool refused); entries above 1e150 are refused.
     """
+    if not isinstance(name, str):
+        raise WeightError(f"name: must be a string, got {name!r}", "name")
+    if isinstance(W, (bool, np.bool_)):
+        raise WeightError(f"{name}: expected a number, TransferFunction or StateSpace, got a bool", name)
     if isinstance(W, (int, float, np.floating, np.integer)) or (
             isinstance(W, np.ndarray)):
-        arr = np.atleast_2d(np.asarray(W, dtype=float))
+        arr = np.atleast_2d(_v.array(W, name, ndim=(0, 1, 2), finite=False, error=WeightError))
         if not np.all(np.isfinite(arr)):
-            raise WeightError(f"{name}: static weight contains inf/nan")
+            raise WeightError(f"{name}: static weight contains inf/nan", name)
+        if arr.size and np.max(np.abs(arr)) > MAX_ENTRY:
+            raise WeightError(f"{name}: static weight entries above {MAX_ENTRY:g}", name)
         return as_ss(arr)
     if isinstance(W, control.TransferFunction):
         if _is_discrete(W):
@@ -163,7 +170,9 @@ def check_weight(W, name: str = "W") -> control.StateSpace:
         raise WeightError(f"{name}: expected a number, TransferFunction or StateSpace, got {type(W)!r}")
     mats = [np.asarray(M, dtype=float) for M in (Wss.A, Wss.B, Wss.C, Wss.D)]
     if not all(np.all(np.isfinite(M)) for M in mats):
-        raise WeightError(f"{name}: state-space matrices contain inf/nan")
+        raise WeightError(f"{name}: state-space matrices contain inf/nan", name)
+    if any(M.size and np.max(np.abs(M)) > MAX_ENTRY for M in mats):
+        raise WeightError(f"{name}: state-space entries above {MAX_ENTRY:g}; rescale the weight", name)
     A = mats[0]
     if A.size:
         ev = np.linalg.eigvals(A)
@@ -208,16 +217,16 @@ def mixsyn_plant(G, W1=None, W2=None, W3=None) -> control.StateSpace:
     """
     if W1 is None and W2 is None and W3 is None:
         raise WeightError("mixsyn_plant: give at least one of W1, W2, W3")
-    Gs = as_ss(G)
-    if _is_discrete(Gs):
-        raise WeightError("mixsyn_plant: continuous-time G only")
     if isinstance(G, control.TransferFunction):
         for i in range(G.noutputs):
             for j in range(G.ninputs):
                 num = np.trim_zeros(np.atleast_1d(G.num[i][j]), "f")
                 den = np.trim_zeros(np.atleast_1d(G.den[i][j]), "f")
-                if len(num) > len(den):
-                    raise WeightError(f"G[{i},{j}] is improper")
+                if len(num) > len(den) and np.all(np.isfinite(num)) and np.all(np.isfinite(den)):
+                    raise WeightError(f"G[{i},{j}] is improper", "G")
+    Gs = _v.lti(G, "G", max_abs=MAX_ENTRY, error=WeightError)  # coefficients checked before conversion
+    if _is_discrete(Gs):
+        raise WeightError("G: mixsyn_plant takes continuous-time G only", "G")
     ny, nu = Gs.noutputs, Gs.ninputs
     Ag, Bg, Cg, Dg = (np.asarray(M, dtype=float) for M in (Gs.A, Gs.B, Gs.C, Gs.D))
     ng = Ag.shape[0]
