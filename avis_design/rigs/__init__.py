@@ -33,7 +33,6 @@ from __future__ import annotations
 import difflib
 import hashlib
 import importlib
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -43,6 +42,8 @@ from typing import Any
 from avis_design.units import UnitError, to_si
 
 _DATA = "data"
+#: the rig ``avis-design demo`` (and ``make demo``) runs when none is named
+DEFAULT_RIG = "stage-on-avis"
 
 
 class RigError(ValueError):
@@ -331,7 +332,7 @@ def _load_cached(raw: bytes, path: Path, trust_derivation: bool = False) -> Rig:
     text = raw.decode("utf-8")  # load_toml decoded it already: cannot fail
 
     def fresh():
-        return parse(text, path, trust_derivation=trust_derivation)
+        return parse(text, path, trust_derivation=trust_derivation, data=data)
 
     if not enabled():
         return fresh()
@@ -354,7 +355,7 @@ def _load_cached(raw: bytes, path: Path, trust_derivation: bool = False) -> Rig:
     except (KeyError, TypeError, ModuleNotFoundError, ValueError, RigError):
         return fresh()
     return cached_value("rig", Path(path).stem[:64], key,  # the key covers the whole path
-                        lambda: parse(text, path, source_key=key, trust_derivation=trust_derivation), Rig)
+                        lambda: parse(text, path, source_key=key, trust_derivation=trust_derivation, data=data), Rig)
 
 
 def _require(table: dict, key: str, kind: type, where: str, path: Path):
@@ -465,7 +466,8 @@ def _declared_specs(data: dict, rig_id: str, path: Path) -> dict[str, ParameterS
     return {n: ParameterSpec(s.unit, s.rule, s.description) for n, s in inferred.items()}
 
 
-def parse(text: str, path: Path, source_key: str | None = None, *, trust_derivation: bool = False) -> Rig:
+def parse(text: str, path: Path, source_key: str | None = None, *, trust_derivation: bool = False,
+          data: dict | None = None) -> Rig:
     """Parse and validate rig-file text; ``path`` is used in error messages.
 
     ``source_key``: the cache key of (text, path, derivation sources) if the caller has it;
@@ -475,10 +477,10 @@ def parse(text: str, path: Path, source_key: str | None = None, *, trust_derivat
     """
     from avis_design.mechanics import topology
 
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise RigError(f"{path}: not valid TOML: {exc}") from None
+    if data is None:
+        from avis_design.rigs.safe_toml import load_toml
+
+        data = load_toml(text.encode("utf-8", "surrogatepass"), path)
     rig_table = data.get("rig")
     if not isinstance(rig_table, dict):
         raise RigError(f"{path}: missing table '[rig]'")
