@@ -88,6 +88,9 @@ SENSOR_KINDS = {  # kind -> (default unit, what it reads)
 _NATURAL = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s^2", "relative_displacement": "m",
             "relative_velocity": "m/s", "strut_force": "N", "strut_elongation": "m"}
 MAX_EXPRESSION_CHARS = 256
+#: literal numbers in expressions (geometry in m, direction components, factors); larger or
+#: smaller values belong in [parameters] with their unit (exact rationals of 1e-300 explode)
+LITERAL_MIN, LITERAL_MAX = 1e-9, 1e9
 MAX_ELEMENTS = 512  # per table: a declarative rig is a handful to a few hundred elements
 
 
@@ -111,11 +114,17 @@ def expression(value: Any, where: str, path: Path | str, symbols: dict[str, sp.S
     """
     if isinstance(value, bool):
         raise TopologyError(f"{path}: field '{where}' must be a number or an expression, got {value!r}")
+    if isinstance(value, float) and value != value:
+        raise TopologyError(f"{path}: field '{where}' must be finite, got {value!r}")
     if isinstance(value, int):
+        if abs(value) > LITERAL_MAX:
+            raise TopologyError(f"{path}: field '{where}': the number {value!r} is outside +-[{LITERAL_MIN:g}, "
+                                f"{LITERAL_MAX:g}]; give such values as a parameter with a unit")
         return sp.Integer(value)
+    if isinstance(value, (int, float)) and value != 0 and not (LITERAL_MIN <= abs(value) <= LITERAL_MAX):
+        raise TopologyError(f"{path}: field '{where}': the number {value!r} is outside +-[{LITERAL_MIN:g}, "
+                            f"{LITERAL_MAX:g}]; give such values as a parameter with a unit")
     if isinstance(value, float):
-        if value != value or value in (float("inf"), float("-inf")):
-            raise TopologyError(f"{path}: field '{where}' must be finite, got {value!r}")
         return sp.Rational(repr(value))
     if not isinstance(value, str):
         raise TopologyError(f"{path}: field '{where}' must be a number or an expression string, got "
