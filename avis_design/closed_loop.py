@@ -10,6 +10,7 @@ plant's timebase).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -83,13 +84,35 @@ def close_loop(plant: control.StateSpace, controllers: Sequence[Controller], *, 
     return cl
 
 
+#: relative part of the stability tolerance: poles within rtol * max|p| of the boundary are marginal
+STABILITY_RTOL = 1e-9
+#: closed-loop poles less damped than this are reported (a warning, not a verdict)
+ZETA_FLOOR = 0.01
+
+
 @dataclass(frozen=True)
 class PoleSummary:
+    """The poles of a system with frequencies (Hz), damping ratios and a stability verdict.
+
+    ``verdict`` is "stable", "marginal" or "unstable": a pole counts as on the boundary
+    when ``|Re p| <= tolerance``, the tolerance per pole being
+    ``STABILITY_RTOL * max|p| + kappa_i * n * eps * ||A||_1`` (``kappa_i`` the condition
+    number of eigenvalue i, so a defective or ill-conditioned pole gets the spread that
+    rounding of A's entries gives it).  Discrete systems: the same on ``|z| - 1``, poles and
+    tolerance reported in 1/s through ``s = log(z) / dt``.  ``stable`` is ``verdict == "stable"``.
+    ``stability_margin`` is ``-max Re(p)`` in 1/s (discrete: of ``log(z)/dt``).
+    ``warnings``: marginal poles, poles with ``zeta < ZETA_FLOOR`` and, when built with a
+    passive reference, poles less damped than the least-damped passive pole.
+    """
+
     poles: np.ndarray
     frequencies_hz: np.ndarray
     damping: np.ndarray
     stable: bool
     stability_margin: float  # -max Re(p), 1/s
+    verdict: str = ""
+    tolerance: np.ndarray | None = None  # per pole, 1/s
+    warnings: tuple[str, ...] = ()
 
     def table(self) -> str:
         rows = ["   f [Hz]     zeta      Re(p) [1/s]"]
@@ -97,13 +120,96 @@ class PoleSummary:
             if p.imag < 0:
                 continue
             rows.append(f"  {f:8.3f}  {z:8.4f}   {p.real:12.4g}")
+        if self.verdict:
+            rows.append(f"  verdict: {self.verdict}")
+        rows += [f"  warning: {w}" for w in self.warnings]
         return "\n".join(rows)
 
+    def with_reference(self, passive: "PoleSummary", zeta_floor: float = ZETA_FLOOR) -> "PoleSummary":
+        """A copy whose warnings also compare the damping with the ``passive`` poles."""
+        return dataclasses.replace(self, warnings=_warnings(self, passive, zeta_floor))
 
-def pole_summary(sys: control.LTI) -> PoleSummary:
-    p = np.asarray(sys.poles(), dtype=complex)
-    w = np.abs(p)
+
+def _eig_tolerance(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues of A and the rounding tolerance of each (class docstring): the first-order
+    bound ``kappa_i * ||E||`` for a perturbation ``||E|| = n eps ||A||_1`` of the entries."""
+    import scipy.linalg
+
+    n = A.shape[0]
+    ev, vl, vr = scipy.linalg.eig(A, left=True, right=True)
     with np.errstate(divide="ignore", invalid="ignore"):
-        zeta = np.where(w > 0, -p.real / w, 1.0)
-    margin = float(-np.max(p.real)) if p.size else np.inf
-    return PoleSummary(p, w / (2 * np.pi), zeta, bool(margin > 0), margin)
+        kappa = (np.linalg.norm(vl, axis=0) * np.linalg.norm(vr, axis=0)
+                 / np.abs(np.sum(vl.conj() * vr, axis=0)))
+    kappa = np.where(np.isfinite(kappa), kappa, 1.0 / np.finfo(float).eps)
+    return ev, kappa * n * np.finfo(float).eps * np.linalg.norm(A, 1)
+
+
+def pole_summary(sys, *, passive: PoleSummary | None = None, zeta_floor: float = ZETA_FLOOR) -> PoleSummary:
+    """Poles, damping and the tolerance-aware verdict of ``sys`` (a state space or LTI).
+
+    ``passive``: the open-loop (passive rig) summary to compare the damping with (see
+    :class:`PoleSummary`).  Discrete systems (``dt > 0``) are judged on ``|z|`` and reported
+    through ``s = log(z) / dt``.
+    """
+    A = getattr(sys, "A", None)
+    dt = getattr(sys, "dt", 0) or 0
+    dt = 1.0 if dt is True else float(dt)  # True: discrete, unspecified period (one sample)
+    if A is not None and np.asarray(A).size:
+        p, kappa_tol = _eig_tolerance(np.asarray(A, dtype=float))
+    elif A is not None:
+        p, kappa_tol = np.zeros(0, complex), np.zeros(0)
+    else:
+        p = np.asarray(sys.poles(), dtype=complex)
+        kappa_tol = np.zeros(p.size)
+    p = np.asarray(p, dtype=complex)
+    tol = STABILITY_RTOL * (float(np.max(np.abs(p))) if p.size else 0.0) + kappa_tol
+    if dt > 0:  # judged on s = log(z)/dt with the tolerance on |z| mapped alike (1/s)
+        with np.errstate(divide="ignore"):
+            s = np.log(p.astype(complex)) / dt
+        tol = np.log1p(tol) / dt
+    else:
+        s = p
+    dist = s.real
+    w = np.abs(s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zeta = np.where((w > 0) & np.isfinite(w), -s.real / w, 1.0)  # z = 0: s = -inf, zeta 1
+    if np.any(~np.isfinite(p)) or np.any(dist > tol):
+        verdict = "unstable"
+    elif np.any(np.abs(dist) <= tol):
+        verdict = "marginal"
+    else:
+        verdict = "stable"
+    margin = float(-np.max(s.real)) if s.size else np.inf
+    out = PoleSummary(s, w / (2 * np.pi), zeta, verdict == "stable", margin, verdict, tol)
+    return dataclasses.replace(out, warnings=_warnings(out, passive, zeta_floor))
+
+
+def _warnings(ps: PoleSummary, passive: PoleSummary | None, zeta_floor: float) -> tuple[str, ...]:
+    out = []
+    boundary = np.abs(ps.poles.real) <= ps.tolerance if ps.tolerance is not None and ps.tolerance.size \
+        else np.zeros(ps.poles.size, bool)
+    if ps.verdict == "marginal":
+        on = ps.poles[boundary & (ps.poles.imag >= 0)]
+        out.append(f"{int(np.sum(boundary))} pole(s) on the stability boundary within rounding "
+                   f"(|Re p| <= {float(np.max(ps.tolerance[boundary])):.3g} 1/s), e.g. "
+                   + ", ".join(f"{q:.4g}" for q in on[:3]) + ": marginal, not asymptotically stable")
+    upper = (ps.poles.imag >= 0) & ~boundary & (ps.frequencies_hz > 0)
+    low = upper & (ps.damping < zeta_floor)
+    if np.any(low):
+        out.append(f"{int(np.sum(low))} pole(s) with zeta < {zeta_floor:g}: "
+                   + ", ".join(f"{f:.4g} Hz (zeta {z:.3g})" for f, z in
+                               sorted(zip(ps.frequencies_hz[low], ps.damping[low]))[:6]))
+    if passive is not None and passive.poles.size:
+        keep = (passive.frequencies_hz > 0) & (passive.poles.imag >= 0)
+        if passive.tolerance is not None and passive.tolerance.size:
+            keep &= np.abs(passive.poles.real) > passive.tolerance
+        if np.any(keep):
+            k = int(np.argmin(np.where(keep, passive.damping, np.inf)))
+            zp, fp = float(passive.damping[k]), float(passive.frequencies_hz[k])
+            worse = upper & (ps.damping < zp * (1 - 1e-6) - 1e-12)
+            if np.any(worse):
+                out.append(f"{int(np.sum(worse))} pole(s) less damped than the least-damped passive pole "
+                           f"(zeta {zp:.4g} at {fp:.4g} Hz): "
+                           + ", ".join(f"{f:.4g} Hz (zeta {z:.3g})" for f, z in
+                                       sorted(zip(ps.frequencies_hz[worse], ps.damping[worse]))[:6]))
+    return tuple(out)

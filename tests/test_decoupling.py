@@ -95,18 +95,53 @@ def test_folded_controller_equals_per_axis_loops():
     plant = model.to_statespace(outputs=C.input_names, floor=None)
     cl = close_loop(plant, [C])
     ps = pole_summary(cl)
-    assert ps.stable
+    assert ps.stable and ps.verdict == "stable" and ps.warnings == ()
+    assert C.sys.nstates == 6  # per axis: one C_in integrator, the outer PID's integrator and filter
     # independent: the poles of the two SISO axis loops (plant 1/(s^2 + c s + wn2))
     s = control.tf("s")
     expected = []
     for i in range(2):
         C_out, C_in, _ = dc.axis_controller(dec.axis_plant(i), loop)
-        Ltot = dec.axis_plant(i) * (C_in * C_out + C_in * s**2)
+        # minimal: C_in (C_out + s^2) once; the unsimplified C_in C_out + C_in s^2 keeps a pole at 0
+        Ltot = control.minreal(dec.axis_plant(i) * (C_in * C_out + C_in * s**2), verbose=False)
         expected += list(control.feedback(Ltot, 1).poles())
     got = np.sort_complex(np.round(ps.poles, 6))
     for p in expected:
         assert np.min(np.abs(ps.poles - p)) < 1e-5 * max(1.0, abs(p))
     assert len(got) >= len(expected)
+
+
+def test_duplicated_inner_integrator_is_marginal_not_rounding_dependent():
+    """The realisation v = -(C_in C_out) eta - C_in eta'' (two copies of C_in = ki/s) has, per
+    axis, a conserved quantity (integral of the measured acceleration minus ki q'): a pole at
+    exactly 0 that rounding puts at +-1e-14 (or +-2e-13 with another BLAS).  The verdict is
+    "marginal" either way; decoupled_controller now shares C_in and has no such pole."""
+    model = two_dof()
+    num = model.numeric()
+    dec = dc.static_decoupling(num.M, num.D, num.K, num.B, axes=model.coordinates, compensate_damping=True)
+    loop = dc.AxisLoop(outer_fc_hz=6.0, outer_pm_deg=45.0, inner="acceleration", inner_fc_hz=30.0, inner_terms="I")
+    names = ["q1", "q2", "q1_ddot", "q2_ddot"]
+    V = None
+    for i in range(2):
+        C_out, C_in, _ = dc.axis_controller(dec.axis_plant(i), loop)
+        pos, acc = np.zeros((1, 4)), np.zeros((1, 4))
+        pos[0, i], acc[0, 2 + i] = 1.0, 1.0
+        part = control.parallel(control.ss(-1.0 * C_in * C_out) * control.ss([], [], [], pos),
+                                control.ss(-1.0 * C_in) * control.ss([], [], [], acc))
+        ei = np.zeros((2, 1))
+        ei[i] = 1
+        part = control.ss([], [], [], ei) * part
+        V = part if V is None else control.parallel(V, part)
+    F = control.ss([], [], [], dec.T_out) * V
+    F = control.parallel(F, control.ss([], [], [], np.hstack([dec.Kc, np.zeros((3, 2))])))
+    from avis_design.controller import Controller, Signal
+    sys = control.ss(F.A, F.B, F.C, F.D, inputs=names, outputs=["F1", "F2", "F3"])
+    C = Controller(sys, "dup", "two-dof", tuple(Signal(n, "m") for n in names), tuple(Signal(f, "N") for f in ("F1", "F2", "F3")))
+    ps = pole_summary(close_loop(model.to_statespace(outputs=names, floor=None), [C]))
+    on_axis = np.abs(ps.poles.real) <= ps.tolerance
+    assert ps.verdict == "marginal" and not ps.stable and int(on_axis.sum()) == 2
+    assert np.max(np.abs(ps.poles[on_axis])) < 1e-9 and np.all(ps.poles[~on_axis].real < -1.0)
+    assert any("marginal" in w for w in ps.warnings) and "verdict: marginal" in ps.table()
 
 
 def test_modal_velocity_feedback_on_tcn25():

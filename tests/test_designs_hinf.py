@@ -44,8 +44,18 @@ def test_tcn25_pid(tcn25, tmp_path):
         assert active[axis] < 0.3 * passive[axis]  # resonance peak (~6-11) down to ~1.2-1.4
 
 
-def test_tcn25_hinf(tcn25, tmp_path):
-    res = design(tcn25, "hinf")
+@pytest.fixture(scope="module")
+def tcn25_hinf(tcn25):
+    return design(tcn25, "hinf")
+
+
+@pytest.fixture(scope="module")
+def stage_hinf(stage_rig):
+    return design(stage_rig, "hinf")
+
+
+def test_tcn25_hinf(tcn25, tcn25_hinf, tmp_path):
+    res = tcn25_hinf
     model = tcn25.derive("kane")
     _exportable(res, model, tmp_path)
     assert res.closed_loop.stable
@@ -55,14 +65,15 @@ def test_tcn25_hinf(tcn25, tmp_path):
     assert list(gp.y) == res.controller.input_names and list(gp.u) == res.controller.output_names
     g, _ = hinf_norm(lft_lower(gp.P, res.controller.sys, gp.nmeas, gp.ncon))
     assert g == pytest.approx(res.figures["gamma"], rel=1e-4)
+    assert res.figures["gamma_frequency_sweep"] == pytest.approx(g, rel=2e-3)  # third route: F_l(P(jw), K(jw))
     g_passive, _ = hinf_norm(lft_lower(gp.P, control.ss([], [], [], np.zeros((8, 6))), gp.nmeas, gp.ncon))
     assert g < 0.1 * g_passive
     for axis in model.coordinates:
         assert res.figures["active_peak_transmissibility"][axis] < 1.2 < res.figures["passive_peak_transmissibility"][axis]
 
 
-def test_stage_on_avis_hinf(stage_rig, tmp_path):
-    res = design(stage_rig, "hinf")
+def test_stage_on_avis_hinf(stage_rig, stage_hinf, tmp_path):
+    res = stage_hinf
     model = stage_rig.derive("kane")
     _exportable(res, model, tmp_path)
     assert res.controller.output_names == ["F_x", "F_z", "M"]
@@ -76,6 +87,7 @@ def test_stage_on_avis_hinf(stage_rig, tmp_path):
     g, _ = hinf_norm(lft_lower(gp.P, res.controller.sys, gp.nmeas, gp.ncon))
     assert g == pytest.approx(f["gamma"], rel=1e-4)
     assert f["gamma_opt"] * (1 - 1e-3) <= g <= f["gamma_relax"] * hi * (1 + 1e-3)  # suboptimal by design
+    assert f["gamma_frequency_sweep"] == pytest.approx(g, rel=2e-3)
     for axis, pk in f["passive_peaks"].items():
         act = f["active_peaks"][axis]
         assert act["transmissibility"] < min(1.0, 0.1 * pk["transmissibility"])
@@ -99,3 +111,31 @@ def test_stage_on_avis_hinf_reweighting_removes_the_fast_estimator_poles(stage_r
     old = design(stage_rig, "hinf", noise=1e-3, effort_order=1, gamma_relax=1.0)
     assert old.figures["controller_fastest_pole_hz"] > 5000.0
     assert old.figures["gamma"] == pytest.approx(old.figures["gamma_opt"])
+
+
+def test_builtin_hinf_designs_are_configurations_of_one_body(tcn25, tcn25_hinf, stage_rig, stage_hinf):
+    """tcn25 and stage-on-avis (and cubic-hexapod, tests/test_designs_more.py) run
+    designs.generic.hinf_design: the same figure keys besides their own options, and their
+    plants are the specs' plants."""
+    from avis_design.designs import generic, stage_on_avis_hinf, tcn25 as t
+
+    own = {"tcn25": {"transmissibility_bound", "effort_scale_v_per_m", "noise_m_s"},
+           "stage-on-avis": {"bound", "noise", "effort_order"}}
+    keys = {rid: set(r.figures) - own[rid] for rid, r in (("tcn25", tcn25_hinf), ("stage-on-avis", stage_hinf))}
+    assert keys["tcn25"] == keys["stage-on-avis"]
+    assert {"gamma", "gamma_opt", "gamma_frequency_sweep", "passive_peaks", "active_peaks",
+            "multiloop_disk_margin", "controller_fastest_pole_hz"} <= keys["tcn25"]
+    for rig, mod in ((tcn25, t), (stage_rig, stage_on_avis_hinf)):
+        model = rig.derive("kane")
+        a, b = mod.hinf_plant(rig).P, generic.hinf_spec_plant(model, mod.hinf_spec(rig, model=model)).P
+        for m in "ABCD":
+            np.testing.assert_array_equal(np.asarray(getattr(a, m)), np.asarray(getattr(b, m)))
+    # the stage peaks helper is the shared one with the stage's pairs and k_ii scaling
+    model = stage_rig.derive("kane")
+    f = np.logspace(0, 2, 50)
+    num = model.numeric()
+    ref = generic.peaks(model, stage_hinf.controller, f, pairs=stage_on_avis_hinf.PAIRS,
+                        compliance={c: ([a], num.K[i, i]) for i, (a, c) in
+                                    enumerate(zip(stage_on_avis_hinf.ACTUATORS, stage_on_avis_hinf.AXES))})
+    assert stage_on_avis_hinf.peaks(model, stage_hinf.controller, f) == ref
+    assert stage_hinf.closed_loop.verdict == tcn25_hinf.closed_loop.verdict == "stable"

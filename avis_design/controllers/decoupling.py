@@ -88,7 +88,8 @@ def _right_inverse(B: np.ndarray) -> np.ndarray:
     n, m = B.shape
     if np.linalg.matrix_rank(B) < n:
         raise ValueError(f"decoupling: B ({n}x{m}) has rank {np.linalg.matrix_rank(B)} < {n}: "
-                         "the actuators cannot drive every coordinate independently")
+                         "the actuators cannot drive every coordinate independently; decouple only the modes they "
+                         "can drive (modal_decoupling(..., modes=[...]); the generic 'pid' design picks them)")
     return np.linalg.pinv(B)
 
 
@@ -106,18 +107,43 @@ def static_decoupling(M, D, K, B, *, axes: Sequence[str] | None = None, compensa
                       Bs @ Dstar, np.diag(Kd).copy(), np.diag(Dd).copy(), _offdiag_ratio(Dd, Kd))
 
 
-def modal_decoupling(M, D, K, B, *, axes: Sequence[str] | None = None) -> Decoupling:
-    """Seed 001: modal coordinates of the mass-normalised modes, ``F = B* M Phi v``."""
+def modal_decoupling(M, D, K, B, *, axes: Sequence[str] | None = None, modes: Sequence[int] | None = None,
+                     extra_modes: Sequence[int] = ()) -> Decoupling:
+    """Seed 001: modal coordinates of the mass-normalised modes, ``F = B* M Phi v``.
+
+    ``modes``: indices (ascending frequency, from 0) of the modes to decouple when the
+    actuators cannot drive all n (under-actuated rigs): ``eta_S = Phi_S^T M q`` and
+    ``F = pinv(Phi_A^T B)[:, :r] v`` with ``A = modes + extra_modes``, i.e. the minimum-norm
+    forces that drive the r modes of S independently and put no force on the modes of
+    ``extra_modes`` (those the actuators can hold still as well).  ``Phi_A^T B`` must have
+    full row rank.  Default: all modes, ``F = pinv(B) M Phi v`` (B of rank n).
+    """
     M, D, K, B = (np.asarray(x, dtype=float) for x in (M, D, K, B))
     n = M.shape[0]
-    Bs = _right_inverse(B)
     w2, Phi = scipy.linalg.eigh(K, M)
     order = np.argsort(w2)
     w2, Phi = w2[order], Phi[:, order]
     Dm = Phi.T @ D @ Phi
+    if modes is None:
+        Bs = _right_inverse(B)
+        Z = np.zeros((B.shape[1], n))
+        return Decoupling("modal", tuple(axes or [f"mode{i + 1}" for i in range(n)]), Phi.T @ M, Bs @ M @ Phi, Z, Z,
+                          w2.copy(), np.diag(Dm).copy(), _offdiag_ratio(Dm))
+    S = [int(i) for i in modes]
+    A = S + [int(i) for i in extra_modes if int(i) not in S]
+    if not S or len(set(A)) != len(A) or min(A) < 0 or max(A) >= n:
+        raise ValueError(f"modal_decoupling: modes {list(modes)} / extra_modes {list(extra_modes)} must be distinct "
+                         f"indices in 0..{n - 1}")
+    Bm = Phi[:, A].T @ B
+    rank = np.linalg.matrix_rank(Bm)
+    if rank < len(A):
+        raise ValueError(f"modal_decoupling: the actuators drive only {rank} independent combinations of modes "
+                         f"{[i + 1 for i in A]}: choose fewer modes")
+    r = len(S)
+    T_out = np.linalg.pinv(Bm)[:, :r]
     Z = np.zeros((B.shape[1], n))
-    return Decoupling("modal", tuple(axes or [f"mode{i + 1}" for i in range(n)]), Phi.T @ M, Bs @ M @ Phi, Z, Z,
-                      w2.copy(), np.diag(Dm).copy(), _offdiag_ratio(Dm))
+    return Decoupling("modal", tuple(axes or [f"mode{i + 1}" for i in S]), Phi[:, S].T @ M, T_out, Z, Z,
+                      w2[S].copy(), np.diag(Dm)[S].copy(), _offdiag_ratio(Dm[np.ix_(S, S)]))
 
 
 @dataclass(frozen=True)
@@ -254,12 +280,15 @@ def axis_controller(plant, loop: AxisLoop) -> tuple[control.TransferFunction | N
     return C_out, C_in, figures
 
 
-def sensor_map(model: MechanicalModel, names: Sequence[str], quantity: str, **overrides) -> np.ndarray:
+def sensor_map(model: MechanicalModel, names: Sequence[str], quantity: str, *, basis: np.ndarray | None = None,
+               **overrides) -> np.ndarray:
     """Matrix E with ``quantity_estimate = E y`` for the sensors ``names`` (rig output names).
 
     ``quantity``: "position" (q), "velocity" (q') or "acceleration" (q''). Each sensor must
     measure only that quantity (a coordinate, ``<c>_dot``, ``<c>_ddot``, or a model sensor
-    with only Cq / only Cv rows); the stacked map must have full column rank n.
+    with only Cq / only Cv rows).  Without ``basis`` the stacked map C must have full column
+    rank n and ``E = pinv(C)``.  With ``basis`` V (n x k, e.g. the mode shapes the sensors
+    can tell apart) the estimate lies in its span: ``E = V pinv(C V)``, C V of full column rank k.
     """
     num = model.numeric(**overrides)
     n = model.n
@@ -283,6 +312,13 @@ def sensor_map(model: MechanicalModel, names: Sequence[str], quantity: str, **ov
             raise ValueError(f"'{name}' is not a {quantity} sensor; available outputs: {model.output_names()}")
         rows.append(r)
     C = np.array(rows)
+    if basis is not None:
+        V = np.asarray(basis, dtype=float).reshape(n, -1)
+        CV = C @ V
+        if np.linalg.matrix_rank(CV) < V.shape[1]:
+            raise ValueError(f"{quantity} sensors {list(names)} cannot tell the {V.shape[1]} basis directions apart "
+                             f"(rank {np.linalg.matrix_rank(CV)})")
+        return V @ np.linalg.pinv(CV)
     if np.linalg.matrix_rank(C) < n:
         raise ValueError(f"{quantity} sensors {list(names)} do not observe all {n} coordinates (rank "
                          f"{np.linalg.matrix_rank(C)})")
@@ -292,20 +328,23 @@ def sensor_map(model: MechanicalModel, names: Sequence[str], quantity: str, **ov
 def decoupled_controller(model: MechanicalModel, decoupling: Decoupling, loops: AxisLoop | Sequence[AxisLoop], *,
                          position_sensors: Sequence[str] = (), velocity_sensors: Sequence[str] = (),
                          acceleration_sensors: Sequence[str] = (), actuators: Sequence[str] | None = None,
-                         kind: str = "pid-decoupled", **overrides) -> Controller:
+                         kind: str = "pid-decoupled", basis: np.ndarray | None = None, **overrides) -> Controller:
     """One Controller from physical sensors to actuators with the decoupling folded in.
 
-    Per axis i: ``v_i = -C_out,i eta_i - C_in,i (s^k eta_i)`` (a loop without outer
-    part: ``v_i = -C_in,i s^k eta_i``); ``eta = T_in q_hat`` from the sensor groups
-    (:func:`sensor_map`); ``F = T_out v + Kc q_hat + Dc q_hat'``.  Inputs: the sensors in
-    the order position, velocity, acceleration; outputs: ``actuators`` (default all model
+    Per axis i: ``v_i = -C_in,i (C_out,i eta_i + s^k eta_i)`` (a loop without inner part:
+    ``v_i = -C_out,i eta_i``; without outer part: ``v_i = -C_in,i s^k eta_i``), realised
+    with one copy of ``C_in,i`` (no duplicated integrator states); ``eta = T_in q_hat`` from
+    the sensor groups (:func:`sensor_map`, with ``basis`` when the sensors see only a
+    subspace); ``F = T_out v + Kc q_hat + Dc q_hat'``.  One AxisLoop per decoupled axis
+    (``decoupling.axes``; may be fewer than the n coordinates).  Inputs: the sensors in the
+    order position, velocity, acceleration; outputs: ``actuators`` (default all model
     inputs; ``decoupling`` must have been built with the matching B columns).
     Figures: per-axis tuning and ``residual_coupling``.
     """
-    n = model.n
-    loops = list(loops) if isinstance(loops, (list, tuple)) else [loops] * n
-    if len(loops) != n:
-        raise ValueError(f"need {n} AxisLoop specs (one per axis), got {len(loops)}")
+    n_axes = len(decoupling.axes)
+    loops = list(loops) if isinstance(loops, (list, tuple)) else [loops] * n_axes
+    if len(loops) != n_axes:
+        raise ValueError(f"need {n_axes} AxisLoop specs (one per axis), got {len(loops)}")
     actuators = list(actuators or model.inputs)
     groups = [("position", list(position_sensors)), ("velocity", list(velocity_sensors)),
               ("acceleration", list(acceleration_sensors))]
@@ -318,33 +357,29 @@ def decoupled_controller(model: MechanicalModel, decoupling: Decoupling, loops: 
         if g:
             Sel = np.zeros((len(g), ny))
             Sel[:, off:off + len(g)] = np.eye(len(g))
-            E[qty] = sensor_map(model, g, qty, **overrides) @ Sel
+            E[qty] = sensor_map(model, g, qty, basis=basis, **overrides) @ Sel
         off += len(g)
     need = {0: "position", 1: "velocity", 2: "acceleration"}
-    blocks, figures = [], {"decoupling": decoupling.kind, "residual_coupling": decoupling.residual_coupling, "axes": {}}
-    for i, loop in enumerate(loops):
-        plant = decoupling.axis_plant(i)
-        C_out, C_in, fig = axis_controller(plant, loop)
-        figures["axes"][decoupling.axes[i]] = fig
-        terms = []  # (tf, quantity) with v_i = - sum tf * (T_in quantity)_i
-        k = {"velocity": 1, "acceleration": 2}.get(loop.inner, 0)
-        if C_out is not None:
-            terms.append((C_in * C_out if C_in is not None else C_out, need[0]))
-        if C_in is not None:
-            terms.append((C_in, need[k]))
-        blocks.append(terms)
-    # assemble: v = sum over terms of  -tf_i * (T_in E_qty y)_i
-    cols = []
-    for i, terms in enumerate(blocks):
-        for tf, qty in terms:
-            if qty not in E:
-                raise ValueError(f"axis {decoupling.axes[i]} needs {qty} sensors")
-            row = decoupling.T_in[i] @ E[qty]  # 1 x ny
-            sys_i = control.ss(-1.0 * tf) * control.ss([], [], [], row.reshape(1, -1))
-            cols.append((i, sys_i))
+
+    def row(i: int, qty: str) -> control.StateSpace:
+        if qty not in E:
+            raise ValueError(f"axis {decoupling.axes[i]} needs {qty} sensors")
+        return control.ss([], [], [], (decoupling.T_in[i] @ E[qty]).reshape(1, -1))
+
+    figures = {"decoupling": decoupling.kind, "residual_coupling": decoupling.residual_coupling, "axes": {}}
     V = None
-    for i, sys_i in cols:
-        ei = np.zeros((n, 1))
+    for i, loop in enumerate(loops):
+        C_out, C_in, fig = axis_controller(decoupling.axis_plant(i), loop)
+        figures["axes"][decoupling.axes[i]] = fig
+        k = {"velocity": 1, "acceleration": 2}.get(loop.inner, 0)
+        if C_in is None:
+            sys_i = control.ss(-1.0 * C_out) * row(i, need[0])
+        elif C_out is None:
+            sys_i = control.ss(-1.0 * C_in) * row(i, need[k])
+        else:
+            inner_set = control.parallel(control.ss(C_out) * row(i, need[0]), row(i, need[k]))
+            sys_i = control.ss(-1.0 * C_in) * inner_set
+        ei = np.zeros((n_axes, 1))
         ei[i] = 1
         part = control.ss([], [], [], ei) * sys_i
         V = part if V is None else control.parallel(V, part)

@@ -105,6 +105,11 @@ class DesignResult:
     figures: dict = field(default_factory=dict)
     curves: dict = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        # every design's verdict also compares the closed-loop damping with the passive rig's
+        if self.open_loop is not None and self.closed_loop is not None and hasattr(self.closed_loop, "with_reference"):
+            self.closed_loop = self.closed_loop.with_reference(self.open_loop)
+
     def report(self) -> str:
         lines = [f"design: {self.controller.kind} on {self.rig}",
                  f"  controller: {self.controller.sys.nstates} states, inputs {self.controller.input_names}, "
@@ -112,6 +117,6 @@ class DesignResult:
                  "  figures:"]
         lines += [f"    {k}: {v:.6g}" if isinstance(v, float) else f"    {k}: {v}" for k, v in self.figures.items()]
         lines += ["  open-loop poles:", self.open_loop.table(),
-                  f"  closed loop stable: {self.closed_loop.stable} (margin {self.closed_loop.stability_margin:.4g} 1/s)",
+                  f"  closed loop: {self.closed_loop.verdict} (margin {self.closed_loop.stability_margin:.4g} 1/s)",
                   "  closed-loop poles:", self.closed_loop.table()]
         return "\n".join(lines)

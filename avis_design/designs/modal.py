@@ -44,7 +44,8 @@ def design_result(rig: Rig, model, ctrl: Controller, figures: dict, f_hz: np.nda
                "active_peak_transmissibility": {k: v[0] for k, v in active.items()},
                "suspension_modes_hz": [float(f) for f in model.modes().frequencies_hz]}
     ctrl = Controller(ctrl.sys, ctrl.kind, rig.id, ctrl.inputs, ctrl.outputs, {**ctrl.figures, **figures})
-    return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), figures)
+    ol = pole_summary(plant)
+    return DesignResult(rig.id, ctrl, ol, pole_summary(cl, passive=ol), figures)
 
 
 def modal_velocity_design(rig: Rig, sensors, *, zeta: float, kind: str = "pid",

@@ -11,10 +11,11 @@ Generalized plant (:func:`avis_design.synthesis.plants.avis_plant`):
   and the weight's poles at 765 Hz);
 * y: absolute payload velocities x1_dot, z1_dot, theta_dot (m/s, rad/s; the skyhook
   design's velocity signals) with noise ``noise w_s`` per unit (noise = 2e-2).
-:func:`avis_design.synthesis.hinfsyn` gives gamma_opt (bisection, verified) and then the
-central controller at ``gamma_relax * gamma_opt`` (default 1.1; its norm recomputed
-independently again, ``gamma``): the near-optimal central controller is needlessly
-high-gain.  The closed loop is re-checked with :func:`~avis_design.closed_loop.close_loop`.
+The shared H-infinity body :func:`avis_design.designs.generic.hinf_design` gives gamma_opt
+(bisection, verified) and then the central controller at ``gamma_relax * gamma_opt``
+(default 1.1; its norm recomputed independently again, ``gamma``, and checked by a frequency
+sweep): the near-optimal central controller is needlessly high-gain.  The closed loop is
+re-checked with :func:`~avis_design.closed_loop.close_loop`.
 The controller maps the three velocities to F_x, F_z, M (N, N, N m), ``u = K y``.
 
 Re-weighting (issue 4).  The first version (first-order effort weight with poles at
@@ -35,17 +36,14 @@ Library use: python-control (interconnection, containers); synthesis and norms a
 
 from __future__ import annotations
 
-import control
 import numpy as np
 
-from avis_design.closed_loop import close_loop, pole_summary
 from avis_design.controller import Controller, Signal
 from avis_design.designs.base import DesignResult, register
-from avis_design.frequency import loop_response
-from avis_design.margins import rig_loop_margins
+from avis_design.designs.generic import HinfSpec, hinf_design, hinf_spec_plant
+from avis_design.designs.generic import peaks as generic_peaks
 from avis_design.rigs import Rig
-from avis_design.synthesis import hinfsyn, makeweight
-from avis_design.synthesis.plants import avis_plant
+from avis_design.synthesis import makeweight
 
 AXES = ("x1", "z1", "theta")
 ACTUATORS = ("F_x", "F_z", "M")
@@ -53,36 +51,49 @@ SENSORS = ("x1_dot", "z1_dot", "theta_dot")
 PAIRS = (("x0", "x1"), ("z0", "z1"), ("theta0", "theta"))
 
 
+def _f_hz():
+    return np.logspace(np.log10(0.5), np.log10(500), 800)
+
+
+def _compliance(model) -> dict:
+    num = model.numeric()
+    return {c: ([a], float(num.K[model.coordinates.index(c), model.coordinates.index(c)]))
+            for a, c in zip(ACTUATORS, AXES)}
+
+
 def peaks(model, controller: Controller | None, f_hz: np.ndarray | None = None) -> dict:
     """Peak transmissibility |q/q0| and normalised compliance |k_ii q/F| per axis (0.5-500 Hz)."""
-    f_hz = np.logspace(np.log10(0.5), np.log10(500), 800) if f_hz is None else f_hz
-    num = model.numeric()
-    resp, ins, ous = loop_response(model, [controller] if controller else [], f_hz, extra_outputs=SENSORS)
-    out = {}
-    for (f0, c), act in zip(PAIRS, ACTUATORS):
-        i = model.coordinates.index(c)
-        t = np.abs(resp[ous.index(c), ins.index(f0)])
-        comp = np.abs(resp[ous.index(c), ins.index(f"ff_{act}" if controller else act)]) * num.K[i, i]
-        out[c] = {"transmissibility": float(t.max()), "compliance_normalised": float(comp.max())}
-    return out
+    return generic_peaks(model, controller, _f_hz() if f_hz is None else f_hz, pairs=PAIRS,
+                         compliance=_compliance(model))
 
 
-def hinf_plant(rig: Rig, *, bound: float = 2.0, noise: float = 2e-2, effort_order: int = 2):
-    """The generalized plant of the ``hinf`` design (module docstring)."""
+def hinf_spec(rig: Rig, *, bound: float = 2.0, noise: float = 2e-2, effort_order: int = 2, gamma_relax: float = 1.1,
+              gamma_tol: float = 1e-3, model=None) -> HinfSpec:
+    """The ``hinf`` design as a :class:`~avis_design.designs.generic.HinfSpec` (module docstring)."""
     if not bound > 0 or not noise > 0:
         raise ValueError(f"bound and noise must be positive, got bound={bound}, noise={noise}")
     if effort_order not in (1, 2, 3):
         raise ValueError(f"effort_order must be 1, 2 or 3, got {effort_order!r}")
-    model = rig.derive("kane")
+    model = model or rig.derive("kane")
     num = model.numeric()
     k = {c: float(num.K[model.coordinates.index(c), model.coordinates.index(c)]) for c in AXES}
     ws = 2 * np.pi * 24.0
     force = {a: k[c] for a, c in zip(ACTUATORS, AXES)} | {"F_a": 0.01 * k["x1"]}
     effort = makeweight(0.2, 10 * ws, 10.0, order=effort_order)
-    return avis_plant(model, payload=list(AXES), measurements=list(SENSORS), controls=list(ACTUATORS),
-                      performance_weight=1.0 / bound,
-                      effort_weight={a: effort * (1.0 / k[c]) for a, c in zip(ACTUATORS, AXES)},
-                      floor_weight=1.0, force_weight=force, noise_weight=noise * ws)
+    units = [model.output_unit(s) for s in SENSORS]
+    return HinfSpec(payload=AXES, measurements=SENSORS, controls=ACTUATORS, performance_weight=1.0 / bound,
+                    effort_weight={a: effort * (1.0 / k[c]) for a, c in zip(ACTUATORS, AXES)},
+                    floor_weight=1.0, force_weight=force, noise_weight=noise * ws, gamma_relax=gamma_relax,
+                    gamma_tol=gamma_tol, pairs=PAIRS, compliance=_compliance(model),
+                    effort_rolloff_hz=10 * ws / (2 * np.pi), f_hz=_f_hz(),
+                    inputs=tuple(Signal(s, u) for s, u in zip(SENSORS, units)),
+                    options={"bound": bound, "noise": noise, "effort_order": effort_order})
+
+
+def hinf_plant(rig: Rig, *, bound: float = 2.0, noise: float = 2e-2, effort_order: int = 2):
+    """The generalized plant of the ``hinf`` design (module docstring)."""
+    model = rig.derive("kane")
+    return hinf_spec_plant(model, hinf_spec(rig, bound=bound, noise=noise, effort_order=effort_order, model=model))
 
 
 @register("stage-on-avis", "hinf")
@@ -91,31 +102,7 @@ def stage_hinf(rig: Rig, *, bound: float = 2.0, noise: float = 2e-2, effort_orde
     """H-infinity AVIS controller: |T| and |k C| below ``bound`` with bounded effort."""
     if not gamma_relax >= 1.0:
         raise ValueError(f"gamma_relax must be >= 1 (a factor on gamma_opt), got {gamma_relax!r}")
-    gp = hinf_plant(rig, bound=bound, noise=noise, effort_order=effort_order)
     model = rig.derive("kane")
-    opt = hinfsyn(gp.P, gp.nmeas, gp.ncon, gamma_tol=gamma_tol)
-    res = opt
-    if gamma_relax > 1.0:
-        # gamma_tol = 1 stops the bisection at once: the central controller at gamma_max;
-        # hinfsyn still recomputes its closed-loop norm (res.gamma) independently
-        res = hinfsyn(gp.P, gp.nmeas, gp.ncon, gamma_tol=1.0, gamma_max=gamma_relax * opt.gamma_opt_bounds[1])
-    K = res.K
-    units = [model.output_unit(s) for s in SENSORS]
-    ctrl = Controller(control.ss(K.A, K.B, K.C, K.D, inputs=list(SENSORS), outputs=list(ACTUATORS), name="hinf"),
-                      "hinf", rig.id, tuple(Signal(s, u) for s, u in zip(SENSORS, units)),
-                      tuple(Signal(a, model.input_units[model.inputs.index(a)]) for a in ACTUATORS),
-                      {"gamma": res.gamma, "gamma_bounds": tuple(opt.gamma_opt_bounds)})
-    plant = model.to_statespace(outputs=list(SENSORS), floor=None)
-    cl = close_loop(plant, [ctrl])
-    passive, active = peaks(model, None), peaks(model, ctrl)
-    lm = rig_loop_margins(model, ctrl)
-    kp = np.asarray(ctrl.sys.poles())
-    figures = {"gamma": res.gamma, "gamma_opt": opt.gamma, "gamma_bounds": tuple(opt.gamma_opt_bounds),
-               "gamma_relax": gamma_relax, "gamma_design": res.gamma_design, "bound": bound, "noise": noise,
-               "effort_order": effort_order, "generalized_plant_states": gp.P.nstates,
-               "controller_fastest_pole_hz": float(np.abs(kp).max() / (2 * np.pi)),
-               "loop_at_a_time_disk_margins": {a: d.alpha for a, d in zip(ACTUATORS, lm.disk)},
-               "multiloop_disk_margin": lm.multiloop.alpha, "sigma_min_I_plus_L": lm.sigma.beta,
-               "passive_peaks": passive, "active_peaks": active}
-    ctrl = Controller(ctrl.sys, ctrl.kind, rig.id, ctrl.inputs, ctrl.outputs, {**ctrl.figures, **figures})
-    return DesignResult(rig.id, ctrl, pole_summary(plant), pole_summary(cl), figures)
+    spec = hinf_spec(rig, bound=bound, noise=noise, effort_order=effort_order, gamma_relax=gamma_relax,
+                     gamma_tol=gamma_tol, model=model)
+    return hinf_design(rig, model, spec)

@@ -1,0 +1,992 @@
+"""Designs for any rig, from what its model declares: actuators, sensors, modes, spreads.
+
+Every design is ``fn(rig, **options) -> DesignResult`` registered with
+:func:`~avis_design.designs.base.register_generic`.  It reads ``model = rig.derive("kane")``
+(coordinates, inputs and their B columns, sensor rows Cq/Cv, floor inputs, modes) and the
+derivation module's ``ACTUATORS`` (default: every model input) and ``MEASUREMENTS``
+(default: the model's sensors); ``actuators=`` / ``sensors=`` options select others.  Where
+a design cannot apply it raises :class:`~avis_design.designs.base.DesignNotApplicable`
+saying why and what to try.
+
+Conventions: SI units; modes are the undamped modes of (M, K), mass-normalised
+(``Phi^T M Phi = I``), ascending, numbered from 1 and named by their dominant coordinate
+(largest share of the modal kinetic energy ``|phi_j (M phi)_j|``).  Controllers map the
+measurements to the actuator signals, ``u = K y`` (feedback sign inside).  Closed loops are
+checked with :func:`~avis_design.closed_loop.close_loop` and their poles compared with the
+passive rig's (:func:`~avis_design.closed_loop.pole_summary` warnings).
+
+* ``skyhook``: collocated velocity feedback ``u_j = -g_k sign_k y_i`` on actuator/sensor
+  pairs whose sensor row matches the actuator's B column (``|cos|`` in the ``M^-1`` metric
+  at least ``collocation_min``); the gains (least squares, non-negative) bring the
+  closed-loop damping of the modes the pairs reach as close to ``zeta`` as the layout allows.
+* ``pid``: modal decoupling on the modes the actuators drive and the sensors see (the
+  controllable and observable subspace when rank B < n), per-mode velocity feedback for a
+  target damping and an optional position PID; the other modes are left alone and named.
+* ``hinf``: H-infinity output feedback from a short specification (transmissibility bound,
+  effort roll-off bandwidth, sensor noise, effort limit) through :func:`hinf_design`, the one
+  H-infinity body the built-in H-infinity designs are configurations of.
+* ``mu``: the ``hinf`` family searched with mu analysis over the rig file's parameter
+  spreads (real parametric uncertainty), the mu bounds checked by sampling the spread box.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import control
+import numpy as np
+import scipy.linalg
+
+from avis_design.closed_loop import close_loop, pole_summary
+from avis_design.controller import Controller, Signal
+from avis_design.controllers.decoupling import AxisLoop, decoupled_controller, modal_decoupling
+from avis_design.designs.base import DesignNotApplicable, DesignResult, register_generic
+from avis_design.frequency import loop_response
+
+__all__ = ["Declared", "declared", "mode_names", "modal_damping_closed_loop", "HinfSpec", "hinf_design",
+           "hinf_spec_plant", "peaks", "static_compliance_scales", "verify_gamma", "generic_skyhook", "generic_pid",
+           "generic_hinf", "generic_hinf_spec", "generic_mu", "spread_ranges"]
+
+
+# ----------------------------------------------------------------------------- what the rig declares
+@dataclass(frozen=True)
+class Declared:
+    """The numbers a generic design works from (SI).
+
+    ``B``: the selected actuators' columns (n x m); ``velocity`` / ``position`` /
+    ``acceleration``: ``{measurement: row}`` with ``y = row . q'`` (``q``, ``q''``);
+    ``other``: measurements of none of these kinds alone.  ``w2``/``Phi``/``c``: undamped
+    modes (ascending, mass-normalised) and modal damping ``(Phi^T D Phi)_ii``.
+    """
+
+    rig: str
+    model: Any
+    M: np.ndarray
+    D: np.ndarray
+    K: np.ndarray
+    actuators: tuple[str, ...]
+    B: np.ndarray
+    measurements: tuple[str, ...]
+    velocity: dict
+    position: dict
+    acceleration: dict
+    other: tuple[str, ...]
+    w2: np.ndarray
+    Phi: np.ndarray
+    c: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.M.shape[0]
+
+    @property
+    def f_hz(self) -> np.ndarray:
+        return np.sqrt(np.clip(self.w2, 0.0, None)) / (2 * np.pi)
+
+    @property
+    def zeta(self) -> np.ndarray:
+        w = np.sqrt(np.clip(self.w2, 0.0, None))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(w > 0, self.c / (2 * w), np.inf)
+
+
+def declared(rig, actuators: Sequence[str] | None = None, sensors: Sequence[str] | None = None,
+             model=None) -> Declared:
+    """The rig's model with its declared (or the selected) actuators and measurements."""
+    model = model or rig.derive("kane")
+    module = rig.derivation_module() if hasattr(rig, "derivation_module") else None
+    acts = tuple(actuators) if actuators is not None else tuple(getattr(module, "ACTUATORS", model.inputs))
+    bad = [a for a in acts if a not in model.inputs]
+    if bad or not acts:
+        raise ValueError(f"rig '{rig.id}': actuators {bad or '(none)'} are not model inputs; choose from {list(model.inputs)}")
+    default_meas = getattr(module, "MEASUREMENTS", None)
+    meas = tuple(sensors) if sensors is not None else tuple(default_meas if default_meas is not None
+                                                              else (s.name for s in model.sensors))
+    avail = model.output_names()
+    bad = [s for s in meas if s not in avail]
+    if bad:
+        raise ValueError(f"rig '{rig.id}': measurements {bad} are not model outputs; choose from {avail}")
+    num = model.numeric()
+    n = model.n
+    qn = list(model.coordinates)
+    sens = {s.name: i for i, s in enumerate(model.sensors)}
+    vel, pos, acc, other = {}, {}, {}, []
+    for name in meas:
+        e = np.zeros(n)
+        if name in qn:
+            e[qn.index(name)] = 1.0
+            pos[name] = e
+        elif name.endswith("_ddot") and name[:-5] in qn:
+            e[qn.index(name[:-5])] = 1.0
+            acc[name] = e
+        elif name.endswith("_dot") and name[:-4] in qn:
+            e[qn.index(name[:-4])] = 1.0
+            vel[name] = e
+        else:
+            cq, cv = num.sensors_q[sens[name]], num.sensors_v[sens[name]]
+            if np.any(cv) and not np.any(cq):
+                vel[name] = cv.copy()
+            elif np.any(cq) and not np.any(cv):
+                pos[name] = cq.copy()
+            else:
+                other.append(name)
+    w2, Phi = scipy.linalg.eigh(num.K, num.M)
+    order = np.argsort(w2)
+    w2, Phi = w2[order], Phi[:, order]
+    B = num.B[:, [model.inputs.index(a) for a in acts]]
+    return Declared(rig.id, model, num.M, num.D, num.K, acts, B, meas, vel, pos, acc, tuple(other), w2, Phi,
+                    np.diag(Phi.T @ num.D @ Phi).copy())
+
+
+def mode_names(dec: Declared) -> list[dict]:
+    """Per mode: number (from 1), frequency (Hz), passive damping, dominant coordinate and
+    its share of the modal kinetic energy."""
+    out = []
+    for i in range(dec.n):
+        phi = dec.Phi[:, i]
+        share = np.abs(phi * (dec.M @ phi))
+        share = share / share.sum()
+        j = int(np.argmax(share))
+        out.append({"mode": i + 1, "f_hz": float(dec.f_hz[i]), "zeta_passive": float(dec.zeta[i]),
+                    "dominant": dec.model.coordinates[j], "share": float(share[j])})
+    return out
+
+
+def _label(m: dict) -> str:
+    return f"mode {m['mode']} ({m['f_hz']:.4g} Hz, {m['dominant']} {100 * m['share']:.0f} %)"
+
+
+def _fraction(dec: Declared, U: np.ndarray) -> np.ndarray:
+    """Per mode, the M-norm of its projection on span(M^-1 U) (1: entirely in that span)."""
+    if U.size == 0:
+        return np.zeros(dec.n)
+    V = np.linalg.solve(dec.M, U)
+    G = V.T @ dec.M @ V
+    P = V @ np.linalg.pinv(G, rcond=1e-12) @ V.T @ dec.M  # M-orthogonal projector
+    X = P @ dec.Phi
+    return np.sqrt(np.clip(np.einsum("ij,ij->j", X, dec.M @ X), 0.0, 1.0))
+
+
+def _independent(rows: np.ndarray, tol: float = 1e-6) -> bool:
+    """Whether the rows are independent: no more rows than columns, and the smallest/largest
+    singular value of the row-normalised matrix above ``tol``."""
+    norms = np.linalg.norm(rows, axis=1, keepdims=True)
+    if rows.shape[0] > rows.shape[1] or np.any(norms == 0):
+        return False
+    s = np.linalg.svd(rows / norms, compute_uv=False)
+    return bool(s[-1] > tol * s[0])
+
+
+def modal_damping_closed_loop(dec: Declared, cl: control.StateSpace) -> np.ndarray:
+    """Damping ratio of the closed-loop pole most like each mode (:func:`_modal_zeta`) of a
+    loop built by :func:`~avis_design.closed_loop.close_loop` (plant states first)."""
+    labels = list(cl.state_labels)
+    n = dec.n
+    # close_loop puts the plant's states [q; q'] first (named <plant>_<state>)
+    if not all(labels[k].endswith(c) and labels[n + k].endswith(f"{c}_dot")
+               for k, c in enumerate(dec.model.coordinates)):
+        raise ValueError(f"closed loop states {labels[:2 * n]} do not start with the plant's [q; q']")
+    return _modal_zeta(dec, np.asarray(cl.A, float))
+
+
+def _modal_zeta(dec: Declared, A: np.ndarray) -> np.ndarray:
+    """Closed-loop eigenvalues (Im >= 0) of A (states ``[q; q'; ...]``) assigned one to one
+    to the modes by their modal energy share ``(w_i^2 |eta_i|^2 + |eta_i'|^2) / sum``
+    (``eta = Phi^T M q``); returns each mode's pole damping ratio (1 for a real pole)."""
+    from scipy.optimize import linear_sum_assignment
+
+    n = dec.n
+    lam, V = np.linalg.eig(A)
+    keep = lam.imag >= 0
+    lam, V = lam[keep], V[:, keep]
+    T = dec.Phi.T @ dec.M
+    eta, etad = T @ V[:n], T @ V[n:2 * n]
+    E = np.abs(eta) ** 2 * np.clip(dec.w2, 0.0, None)[:, None] + np.abs(etad) ** 2
+    share = E / np.maximum(E.sum(axis=0, keepdims=True), 1e-300)
+    rows, cols = linear_sum_assignment(-share)
+    out = np.full(n, np.nan)
+    w = np.abs(lam[cols])
+    out[rows] = np.where(w > 0, -lam[cols].real / np.maximum(w, 1e-300), 1.0)
+    return out
+
+
+def _signals(model, names) -> tuple[Signal, ...]:
+    return tuple(Signal(nm, model.output_unit(nm)) for nm in names)
+
+
+def _actuator_signals(model, names) -> tuple[Signal, ...]:
+    return tuple(Signal(a, model.input_units[model.inputs.index(a)]) for a in names)
+
+
+def _pairs(model) -> list[tuple[str, str]]:
+    """(floor input, coordinate) pairs for the transmissibility figures: by order when the
+    floor has one input per coordinate, else by the name ``<coordinate>0``."""
+    if len(model.floor_inputs) == model.n:
+        return list(zip(model.floor_inputs, model.coordinates))
+    return [(f"{c}0", c) for c in model.coordinates if f"{c}0" in model.floor_inputs]
+
+
+def _result(rig, dec: Declared, ctrl: Controller, figures: dict, f_hz: np.ndarray) -> DesignResult:
+    """Closed-loop check (poles with the passive reference), passive/active peak transmissibility."""
+    model = dec.model
+    plant = model.to_statespace(outputs=ctrl.input_names, floor=None)
+    cl = close_loop(plant, [ctrl])
+    ol = pole_summary(plant)
+    pairs = _pairs(model)
+    figures = dict(figures)
+    if pairs:
+        passive, active = peaks(model, None, f_hz, pairs=pairs), peaks(model, ctrl, f_hz, pairs=pairs)
+        figures["passive_peak_transmissibility"] = {c: v["transmissibility"] for c, v in passive.items()}
+        figures["active_peak_transmissibility"] = {c: v["transmissibility"] for c, v in active.items()}
+    figures["open_loop_modes_hz"] = [float(f) for f in dec.f_hz]
+    ctrl = Controller(ctrl.sys, ctrl.kind, rig.id, ctrl.inputs, ctrl.outputs, {**ctrl.figures, **figures})
+    return DesignResult(rig.id, ctrl, ol, pole_summary(cl, passive=ol), figures)
+
+
+def _grid(dec: Declared, f_hi_hz: float | None = None) -> np.ndarray:
+    f = dec.f_hz[dec.f_hz > 0]
+    lo = (f.min() if f.size else 1.0) / 10
+    hi = max(f_hi_hz or 0.0, 10 * (f.max() if f.size else 1.0))
+    return np.logspace(np.log10(lo), np.log10(hi), 800)
+
+
+# ----------------------------------------------------------------------------- skyhook
+@register_generic("skyhook")
+def generic_skyhook(rig, *, zeta: float = 0.5, collocation_min: float = 0.95, min_participation: float = 0.5,
+                    actuators: Sequence[str] | None = None, sensors: Sequence[str] | None = None) -> DesignResult:
+    """Collocated skyhook: velocity feedback on actuator/sensor pairs, modal damping ``zeta``.
+
+    Pairing: ``cos_ij = c_i M^-1 b_j / (|c_i|_{M^-1} |b_j|_{M^-1})`` for velocity sensor row
+    ``c_i`` (m/s per q') and actuator column ``b_j`` (N or N m per actuator unit); an
+    assignment maximises ``|cos|`` and keeps pairs with ``|cos| >= collocation_min`` (1: the
+    sensor measures exactly the velocity the actuator does work on).  Law:
+    ``u_j = -g_k sign(cos_k) y_i`` (actuator units per sensor unit), which adds the damping
+    ``sum_k g_k sign_k b_j c_i`` (symmetric positive semi-definite when exactly collocated).
+    Targeted modes: up to rank(B of the pairs) modes with the largest share (at least
+    ``min_participation``) in the span the paired actuators push.  Gains ``g >= 0``: first
+    the targeted block of ``Phi^T (D + D_a) Phi`` fitted to ``diag(2 zeta w)`` (non-negative
+    least squares, in zeta units), then refined by least squares on the closed-loop damping
+    of the pole most like each targeted mode (:func:`_modal_zeta`).  A decentralised
+    damper cannot always reach ``zeta`` on every mode (the geometry fixes the ratios, and a
+    stiff damper pins its point): ``targeted_zeta_range`` gives what was reached.  The
+    figures give the decoupled (diagonal) estimate and the closed-loop modal damping per
+    mode and name the modes left alone.
+    """
+    from scipy.optimize import least_squares, linear_sum_assignment, nnls
+
+    if not 0 < zeta < 2:
+        raise ValueError(f"skyhook: zeta must be in (0, 2), got {zeta}")
+    if not 0 < collocation_min <= 1 or not 0 < min_participation <= 1:
+        raise ValueError(f"skyhook: collocation_min and min_participation must be in (0, 1], got "
+                         f"{collocation_min}, {min_participation}")
+    dec = declared(rig, actuators, sensors)
+    if not dec.velocity:
+        raise DesignNotApplicable(
+            f"rig '{rig.id}' declares no velocity sensor (measurements {list(dec.measurements)}); skyhook needs a "
+            "velocity sensor collocated with each actuator: declare geophones along the actuators "
+            "(sensors=...), or try 'pid' with position_fc_hz or 'hinf'")
+    names = list(dec.velocity)
+    C = np.array([dec.velocity[s] for s in names])
+    Mi = np.linalg.inv(dec.M)
+    G = C @ Mi @ dec.B
+    cn = np.sqrt(np.einsum("ij,jk,ik->i", C, Mi, C))
+    bn = np.sqrt(np.einsum("ji,jk,ki->i", dec.B, Mi, dec.B))
+    cos = G / np.maximum(np.outer(cn, bn), 1e-300)
+    ri, cj = linear_sum_assignment(-np.abs(cos))
+    pairs = [(int(i), int(j)) for i, j in zip(ri, cj) if abs(cos[i, j]) >= collocation_min]
+    if not pairs:
+        i, j = np.unravel_index(np.argmax(np.abs(cos)), cos.shape)
+        raise DesignNotApplicable(
+            f"rig '{rig.id}': no actuator has a collocated velocity sensor (best pair {dec.actuators[j]}/{names[i]} "
+            f"with |cos| = {abs(cos[i, j]):.3g} < collocation_min {collocation_min}); put a velocity sensor along "
+            "an actuator, lower collocation_min (non-collocated loops may destabilise), or try 'pid' or 'hinf'")
+    Bp = dec.B[:, [j for _, j in pairs]]
+    modes = mode_names(dec)
+    part = _fraction(dec, Bp)
+    w = np.sqrt(np.clip(dec.w2, 0.0, None))
+    order = [i for i in np.argsort(-part, kind="stable") if part[i] >= min_participation and w[i] > 0]
+    target: list[int] = []
+    rankp = np.linalg.matrix_rank(Bp)
+    for i in order:
+        if len(target) < rankp and _independent((dec.Phi[:, target + [i]].T @ Bp)):
+            target.append(int(i))
+    if not target:
+        raise DesignNotApplicable(
+            f"rig '{rig.id}': the collocated actuators {[dec.actuators[j] for _, j in pairs]} reach no suspension "
+            f"mode with a share >= min_participation {min_participation} (shares "
+            f"{[round(float(p), 3) for p in part]}); lower min_participation or try 'hinf'")
+    target.sort()
+    sign = np.array([np.sign(cos[i, j]) for i, j in pairs])
+    # modal damping matrix per unit gain of pair k: sign_k (Phi^T b_j)(c_i Phi)
+    Pk = [s * np.outer(dec.Phi.T @ dec.B[:, j], C[i] @ dec.Phi) for (i, j), s in zip(pairs, sign)]
+    # linear start: the targeted block of Phi^T (D + D_a) Phi close to diag(2 zeta w), in zeta units
+    rows_ls, rhs = [], []
+    for a_, i in enumerate(target):
+        for l in target[a_:]:
+            sc = 1.0 / (2 * np.sqrt(w[i] * w[l]))
+            rows_ls.append([0.5 * (P[i, l] + P[l, i]) * sc for P in Pk])
+            rhs.append(zeta - dec.c[i] * sc if i == l else 0.0)
+    A_ls, b_ls = np.array(rows_ls), np.array(rhs)
+    if np.all(zeta <= dec.zeta[target]):
+        raise ValueError(f"skyhook: zeta = {zeta} is at or below the passive damping of the targeted modes "
+                         f"{[round(float(z), 4) for z in dec.zeta[target]]}: ask for more damping")
+    colscale = np.maximum(np.abs(A_ls).max(axis=0), 1e-300)
+    g0 = nnls(A_ls / colscale, b_ls)[0] / colscale
+    if not np.any(g0 > 0):
+        raise DesignNotApplicable(f"rig '{rig.id}': no non-negative skyhook gain adds damping to the targeted modes "
+                                  "(the pairs' damping is not positive there); check the sensor polarity or try 'hinf'")
+    Mi_ = np.linalg.inv(dec.M)
+    Z, I = np.zeros((dec.n, dec.n)), np.eye(dec.n)
+
+    def closed(g):
+        Da = sum(gk * s * np.outer(dec.B[:, j], C[i]) for gk, (i, j), s in zip(g, pairs, sign))
+        return np.block([[Z, I], [-Mi_ @ dec.K, -Mi_ @ (dec.D + Da)]])
+
+    # refine on the closed-loop modal damping itself (the block fit ignores the coupling)
+    gs = max(float(np.max(g0)), 1e-300)
+    fit = least_squares(lambda x: _modal_zeta(dec, closed(x * gs))[target] - zeta, g0 / gs,
+                        bounds=(0.0, np.inf), x_scale=1.0)
+    g = fit.x * gs
+    if np.max(np.abs(_modal_zeta(dec, closed(g))[target] - zeta)) > np.max(np.abs(_modal_zeta(dec, closed(g0))[target]
+                                                                                 - zeta)):
+        g = g0
+    added = np.diag(sum(gk * Pk_ for gk, Pk_ in zip(g, Pk)))  # modal damping added (diagonal)
+    used = [k for k in range(len(pairs)) if g[k] > 0]
+    sens_used = sorted({pairs[k][0] for k in used})
+    acts_used = sorted({pairs[k][1] for k in used})
+    Kmat = np.zeros((len(acts_used), len(sens_used)))
+    for k in used:
+        i, j = pairs[k]
+        Kmat[acts_used.index(j), sens_used.index(i)] = -g[k] * sign[k]
+    ins, outs = [names[i] for i in sens_used], [dec.actuators[j] for j in acts_used]
+    sys = control.ss(np.zeros((0, 0)), np.zeros((0, len(ins))), np.zeros((len(outs), 0)), Kmat,
+                     inputs=ins, outputs=outs, name="skyhook")
+    predicted = (dec.c + added) / (2 * np.maximum(w, 1e-300))  # diagonal (decoupled) estimate
+    ctrl = Controller(sys, "skyhook", rig.id, _signals(dec.model, ins), _actuator_signals(dec.model, outs), {})
+    plant = dec.model.to_statespace(outputs=ins, floor=None)
+    achieved = modal_damping_closed_loop(dec, close_loop(plant, [ctrl]))
+    figures = {"zeta_design": zeta,
+               "pairs": [{"actuator": dec.actuators[j], "sensor": names[i], "cos": float(cos[i, j]),
+                          "gain": float(g[k])} for k, (i, j) in enumerate(pairs)],
+               "modes_targeted": [_label(modes[i]) for i in target],
+               "modes_left_alone": [_label(m) for i, m in enumerate(modes) if i not in target],
+               "predicted_zeta": [float(z) for z in predicted],
+               "closed_loop_modal_zeta": [float(z) for z in achieved],
+               "targeted_zeta_range": [float(np.min(achieved[target])), float(np.max(achieved[target]))]}
+    return _result(rig, dec, ctrl, figures, _grid(dec))
+
+
+# ----------------------------------------------------------------------------- pid
+@register_generic("pid")
+def generic_pid(rig, *, zeta: float = 0.7, position_fc_hz: float | None = None, position_pm_deg: float = 50.0,
+                min_participation: float = 0.5, actuators: Sequence[str] | None = None,
+                sensors: Sequence[str] | None = None) -> DesignResult:
+    """Modal decoupling on the controllable and observable modes, one loop per mode.
+
+    Mode selection: each mode's share (M-norm of its projection, 0..1) in the span the
+    actuators push (``M^-1 B``) and in the span the sensors see (``M^-1 C^T``); modes are
+    taken by decreasing ``min(shares)`` (at least ``min_participation``) while the actuators
+    drive them independently (``Phi_S^T B`` full row rank) and the sensors tell them apart
+    (``C Phi_S`` full column rank).  The rest are left alone: named in the figures, held
+    still by the actuators where that needs no more rank (``extra_modes`` of
+    :func:`~avis_design.controllers.decoupling.modal_decoupling`) and included in the
+    sensor basis where the sensors can separate them (no estimation spillover).
+    Per controlled mode i (plant ``eta_i / v_i = 1 / (s^2 + c_i s + w_i^2)``): velocity
+    feedback ``kp_i = 2 zeta w_i - c_i`` (1/s) from the velocity sensors, and with
+    ``position_fc_hz`` an outer position PID (crossover ``position_fc_hz``, phase margin
+    ``position_pm_deg``) from the position sensors: a double loop when both are declared,
+    a position PID alone when only position sensors are.
+    """
+    if not 0 < zeta < 2:
+        raise ValueError(f"pid: zeta must be in (0, 2), got {zeta}")
+    if position_fc_hz is not None and not position_fc_hz > 0:
+        raise ValueError(f"pid: position_fc_hz must be positive (Hz) or None, got {position_fc_hz}")
+    if not 0 < min_participation <= 1:
+        raise ValueError(f"pid: min_participation must be in (0, 1], got {min_participation}")
+    dec = declared(rig, actuators, sensors)
+    if not dec.velocity and position_fc_hz is None:
+        raise DesignNotApplicable(
+            f"rig '{rig.id}' declares no velocity sensor (measurements {list(dec.measurements)}): the modal "
+            f"velocity loops need one; give position_fc_hz for a position PID per mode on the position sensors "
+            f"({list(dec.position) or 'none declared'}), or try 'hinf'")
+    if position_fc_hz is not None and not dec.position:
+        raise DesignNotApplicable(f"rig '{rig.id}' declares no position sensor (measurements "
+                                  f"{list(dec.measurements)}): drop position_fc_hz for velocity loops only")
+    groups = [g for g in (dec.velocity, dec.position if position_fc_hz is not None else {}) if g]
+    act_share = _fraction(dec, dec.B)
+    sen_share = np.min([_fraction(dec, np.array(list(g.values())).T) for g in groups], axis=0)
+    score = np.minimum(act_share, sen_share)
+    modes = mode_names(dec)
+    w = np.sqrt(np.clip(dec.w2, 0.0, None))
+    S: list[int] = []
+    for i in np.argsort(-score, kind="stable"):
+        if score[i] < min_participation or w[i] <= 0:
+            continue
+        trial = S + [int(i)]
+        if _independent(dec.Phi[:, trial].T @ dec.B) and all(
+                _independent((np.array(list(g.values())) @ dec.Phi[:, trial]).T) for g in groups):
+            S = trial
+    if not S:
+        k = int(np.argmax(score))
+        raise DesignNotApplicable(
+            f"rig '{rig.id}': no mode is both driven by the actuators and seen by the sensors with a share >= "
+            f"min_participation {min_participation} (best {_label(modes[k])}: actuated {act_share[k]:.3g}, sensed "
+            f"{sen_share[k]:.3g}); add actuators/sensors along the modes, lower min_participation, or try 'hinf'")
+    S.sort()
+    alone = [i for i in range(dec.n) if i not in S]
+    extra = []
+    for i in alone:  # hold still what the actuators can without losing rank
+        if _independent(dec.Phi[:, S + extra + [i]].T @ dec.B):
+            extra.append(i)
+    basis = list(S)
+    for i in alone:  # estimate with every mode the sensors can tell apart
+        if all(_independent((np.array(list(g.values())) @ dec.Phi[:, basis + [i]]).T) for g in groups):
+            basis.append(i)
+    full = len(S) == dec.n
+    dmod = modal_decoupling(dec.M, dec.D, dec.K, dec.B, axes=[f"mode{i + 1}" for i in S],
+                            modes=None if full else S, extra_modes=() if full else extra)
+    loops = []
+    for k, i in enumerate(S):
+        kv = float(2 * zeta * w[i] - dec.c[i])
+        if dec.velocity and kv <= 0:
+            raise ValueError(f"pid: zeta = {zeta} is below the passive damping {dec.zeta[i]:.4g} of "
+                             f"{_label(modes[i])}: ask for more damping")
+        if dec.velocity and position_fc_hz is not None:
+            loops.append(AxisLoop(outer_fc_hz=position_fc_hz, outer_pm_deg=position_pm_deg, inner="velocity",
+                                  inner_gain=kv))
+        elif dec.velocity:
+            loops.append(AxisLoop(inner="velocity", inner_gain=kv))
+        else:
+            loops.append(AxisLoop(outer_fc_hz=position_fc_hz, outer_pm_deg=position_pm_deg))
+    try:
+        ctrl = decoupled_controller(
+            dec.model, dmod, loops, velocity_sensors=list(dec.velocity),
+            position_sensors=list(dec.position) if position_fc_hz is not None else (), actuators=list(dec.actuators),
+            basis=None if full else dec.Phi[:, sorted(basis)],
+            kind="pid")
+    except ValueError as exc:  # tune_pid: the phase margin is out of reach at that crossover
+        raise DesignNotApplicable(f"rig '{rig.id}': {exc}") from None
+    plant = dec.model.to_statespace(outputs=ctrl.input_names, floor=None)
+    achieved = modal_damping_closed_loop(dec, close_loop(plant, [ctrl]))
+    figures = {"zeta_design": zeta, "decoupling": "modal" if full else "modal (controllable subspace)",
+               "residual_modal_coupling": dmod.residual_coupling,
+               "position_fc_hz": position_fc_hz,
+               "modes_controlled": [_label(modes[i]) for i in S],
+               "modes_left_alone": [_label(modes[i]) for i in alone],
+               "modes_left_alone_coordinates": [modes[i]["dominant"] for i in alone],
+               "mode_shares": [{"mode": i + 1, "dominant": modes[i]["dominant"], "actuated": float(act_share[i]),
+                                "sensed": float(sen_share[i])} for i in range(dec.n)],
+               "closed_loop_modal_zeta": [float(z) for z in achieved]}
+    return _result(rig, dec, ctrl, figures, _grid(dec, position_fc_hz))
+
+
+# ----------------------------------------------------------------------------- H-infinity body
+@dataclass(frozen=True)
+class HinfSpec:
+    """An H-infinity design as data: the generalized plant of
+    :func:`~avis_design.synthesis.plants.avis_plant` and what to report.
+
+    ``payload`` (performance coordinates, displacement), ``measurements``, ``controls``;
+    the weights as ``avis_plant`` takes them (one weight, or ``{signal: weight}``).
+    ``gamma_relax``: the controller is the central one at ``gamma_relax`` times the
+    optimal gamma's upper bracket (1: the near-optimal one).  ``pairs`` (floor input,
+    coordinate) and ``compliance`` ``{coordinate: (actuators, scale)}`` define the peak
+    figures over ``f_hz`` (Hz): compliance is ``max_j |q_c / u_j| * scale`` (``scale`` one
+    number, or ``{actuator: scale}``).
+    ``effort_rolloff_hz``: where the effort weight crosses 1 (reported).  ``inputs`` /
+    ``outputs``: Signals of the controller (default: the model's names and units).
+    ``options``: the design's own options, echoed in the figures.  ``margins``: compute the
+    margins at the plant input (False leaves them NaN, for candidate controllers).
+    """
+
+    payload: tuple[str, ...]
+    measurements: tuple[str, ...]
+    controls: tuple[str, ...]
+    performance_weight: Any
+    effort_weight: Any
+    f_hz: np.ndarray
+    floor_weight: Any = 1.0
+    force_weight: Any = None
+    noise_weight: Any = None
+    gamma_relax: float = 1.0
+    gamma_tol: float = 1e-3
+    pairs: tuple[tuple[str, str], ...] = ()
+    compliance: dict = field(default_factory=dict)
+    effort_rolloff_hz: float = float("nan")
+    inputs: tuple[Signal, ...] | None = None
+    outputs: tuple[Signal, ...] | None = None
+    options: dict = field(default_factory=dict)
+    margins: bool = True
+
+
+def hinf_spec_plant(model, spec: HinfSpec):
+    """The generalized plant of ``spec`` (a :class:`~avis_design.synthesis.plants.GeneralizedPlant`)."""
+    from avis_design.synthesis.plants import avis_plant
+
+    return avis_plant(model, payload=list(spec.payload), measurements=list(spec.measurements),
+                      controls=list(spec.controls), performance_weight=spec.performance_weight,
+                      effort_weight=spec.effort_weight, floor_weight=spec.floor_weight,
+                      force_weight=spec.force_weight, noise_weight=spec.noise_weight)
+
+
+def peaks(model, controller: Controller | None, f_hz: np.ndarray, *, pairs: Sequence[tuple[str, str]],
+          compliance: dict | None = None) -> dict:
+    """Per coordinate of ``pairs`` (floor input, coordinate): peak transmissibility
+    ``|q / q0|`` (m/m, rad/rad; floor displacement input) over ``f_hz`` and its frequency,
+    and with ``compliance = {coordinate: (actuators, scale)}`` the normalised compliance
+    ``max_j max_f |q / u_j| * scale`` (``scale`` a number or ``{actuator: scale}``).  ``controller`` None: the passive rig."""
+    f_hz = np.asarray(f_hz, dtype=float)
+    resp, ins, ous = loop_response(model, [controller] if controller else [], f_hz)
+    out = {}
+    for f0, c in pairs:
+        t = np.abs(resp[ous.index(c), ins.index(f0)])
+        entry = {"transmissibility": float(t.max()), "transmissibility_peak_hz": float(f_hz[t.argmax()])}
+        if compliance and c in compliance:
+            acts, scale = compliance[c]
+            if isinstance(scale, dict):
+                entry["compliance_normalised"] = max(
+                    float(np.abs(resp[ous.index(c), ins.index(f"ff_{a}" if controller else a)]).max()) * float(scale[a])
+                    for a in acts)
+            else:
+                entry["compliance_normalised"] = max(
+                    float(np.abs(resp[ous.index(c), ins.index(f"ff_{a}" if controller else a)]).max())
+                    for a in acts) * float(scale)
+        out[c] = entry
+    return out
+
+
+def _freqresp(sys, w: np.ndarray) -> np.ndarray:
+    """(nw, ny, nu) frequency response by batched solves (no python-control)."""
+    A, B, C, D = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
+    if A.size == 0:
+        return np.broadcast_to(D, (len(w),) + D.shape).astype(complex)
+    n = A.shape[0]
+    S = 1j * w[:, None, None] * np.eye(n) - A
+    return C @ np.linalg.solve(S, np.broadcast_to(B, (len(w),) + B.shape)) + D
+
+
+def verify_gamma(P, K, nmeas: int, ncon: int, gamma: float, *, rtol: float = 2e-3) -> dict:
+    """Independent check of a claimed closed-loop H-infinity norm ``gamma``.
+
+    ``F_l(P, K)(jw) = P11 + P12 K (I - P22 K)^-1 P21`` from the frequency responses of P and
+    K (no state-space LFT), ``sigma_max`` on a log grid around the closed-loop pole
+    magnitudes plus every pole's ``|Im p|``, refined around the three best points; the
+    closed loop's stability from the eigenvalues of ``lft_lower(P, K)``.  Raises
+    :class:`~avis_design.synthesis.hinfinity.SynthesisError` if the loop is unstable or
+    the sweep finds more than ``gamma`` (relative 1e-6); ``consistent`` tells whether it
+    reaches ``gamma`` within ``rtol``.  Frequencies in rad/s.
+    """
+    from scipy.optimize import minimize_scalar
+
+    from avis_design.synthesis import lft_lower
+    from avis_design.synthesis.hinfinity import SynthesisError
+
+    CL = lft_lower(P, K, nmeas, ncon)
+    ps = pole_summary(CL)
+    if ps.verdict != "stable":
+        raise SynthesisError(f"closed loop F_l(P, K) is {ps.verdict} (max Re p = {-ps.stability_margin:.3g} 1/s)")
+    ny, nu = P.noutputs - nmeas, P.ninputs - ncon
+
+    def sigma(w):
+        w = np.atleast_1d(np.asarray(w, float))
+        Pw, Kw = _freqresp(P, w), _freqresp(K, w)
+        P11, P12, P21, P22 = Pw[:, :ny, :nu], Pw[:, :ny, nu:], Pw[:, ny:, :nu], Pw[:, ny:, nu:]
+        X = np.linalg.solve(np.eye(nmeas)[None] - P22 @ Kw, P21)
+        return np.linalg.svd(P11 + P12 @ Kw @ X, compute_uv=False)[:, 0]
+
+    mag = np.abs(ps.poles)
+    mag = mag[mag > 0]
+    lo, hi = (mag.min() / 100, mag.max() * 100) if mag.size else (1e-2, 1e4)
+    w = np.unique(np.concatenate([[0.0], np.logspace(np.log10(lo), np.log10(hi), 600),
+                                  np.abs(ps.poles.imag[ps.poles.imag > 0])]))
+    s = sigma(w)
+    best_w, best = float(w[np.argmax(s)]), float(s.max())
+    for k in np.argsort(-s)[:3]:
+        a, b = w[max(k - 1, 0)], w[min(k + 1, len(w) - 1)]
+        if b <= a:
+            continue
+        r = minimize_scalar(lambda x: -float(sigma(x)[0]), bounds=(a, b), method="bounded",
+                            options={"xatol": 1e-10 * max(b, 1.0)})
+        if -r.fun > best:
+            best, best_w = float(-r.fun), float(r.x)
+    if best > gamma * (1 + 1e-6):
+        raise SynthesisError(f"the frequency sweep finds ||F_l(P, K)|| >= {best:.6g} at {best_w / (2 * np.pi):.4g} Hz "
+                             f"> the claimed gamma {gamma:.6g}")
+    return {"gamma_frequency_sweep": best, "gamma_frequency_sweep_hz": best_w / (2 * np.pi),
+            "consistent": bool(best >= gamma * (1 - rtol))}
+
+
+def hinf_design(rig, model, spec: HinfSpec, kind: str = "hinf") -> DesignResult:
+    """The one H-infinity body: plant, gamma iteration, independent checks, figures.
+
+    :func:`~avis_design.synthesis.hinfsyn` bisects gamma (its result's norm recomputed by the
+    Hamiltonian iteration of :func:`~avis_design.synthesis.hinf_norm`); with
+    ``gamma_relax > 1`` the central controller at ``gamma_relax`` times the optimal bracket's
+    upper end is used instead (norm recomputed again).  :func:`verify_gamma` then checks the
+    returned norm by a frequency sweep, and the physical loop (rig plant, controller wired by
+    names) is checked by its poles.  Figures (the same keys for every configuration):
+    gamma (recomputed), gamma_opt, gamma_bounds, gamma_relax, gamma_design,
+    gamma_frequency_sweep, plant / controller sizes, the fastest controller pole, margins at
+    the plant input, passive and active peaks per axis.
+    """
+    from avis_design.margins import rig_loop_margins
+    from avis_design.synthesis import hinfsyn
+
+    if not spec.gamma_relax >= 1.0:
+        raise ValueError(f"gamma_relax must be >= 1 (a factor on gamma_opt), got {spec.gamma_relax!r}")
+    if not spec.gamma_tol > 0:
+        raise ValueError(f"gamma_tol must be positive, got {spec.gamma_tol!r}")
+    gp = hinf_spec_plant(model, spec)
+    opt = hinfsyn(gp.P, gp.nmeas, gp.ncon, gamma_tol=spec.gamma_tol)
+    res = opt
+    if spec.gamma_relax > 1.0:
+        # gamma_tol = 1 stops the bisection at once: the central controller at gamma_max;
+        # hinfsyn still recomputes its closed-loop norm (res.gamma) independently
+        res = hinfsyn(gp.P, gp.nmeas, gp.ncon, gamma_tol=1.0, gamma_max=spec.gamma_relax * opt.gamma_opt_bounds[1])
+    K = res.K
+    check = verify_gamma(gp.P, K, gp.nmeas, gp.ncon, res.gamma)
+    meas, ctrls = list(spec.measurements), list(spec.controls)
+    ins = spec.inputs or _signals(model, meas)
+    outs = spec.outputs or _actuator_signals(model, ctrls)
+    ctrl = Controller(control.ss(K.A, K.B, K.C, K.D, inputs=meas, outputs=ctrls, name=kind), kind, rig.id, ins, outs,
+                      {"gamma": res.gamma, "gamma_bounds": tuple(opt.gamma_opt_bounds)})
+    plant = model.to_statespace(outputs=meas, floor=None)
+    cl = close_loop(plant, [ctrl])
+    pairs, comp = list(spec.pairs), dict(spec.compliance)
+    passive = peaks(model, None, spec.f_hz, pairs=pairs, compliance=comp)
+    active = peaks(model, ctrl, spec.f_hz, pairs=pairs, compliance=comp)
+    lm = rig_loop_margins(model, ctrl) if spec.margins else None
+    kp = np.asarray(K.poles())
+    figures = {**spec.options,
+               "gamma": res.gamma, "gamma_opt": opt.gamma, "gamma_bounds": tuple(opt.gamma_opt_bounds),
+               "gamma_relax": spec.gamma_relax, "gamma_design": res.gamma_design,
+               "gamma_frequency_sweep": check["gamma_frequency_sweep"],
+               "gamma_frequency_sweep_hz": check["gamma_frequency_sweep_hz"],
+               "generalized_plant_states": gp.P.nstates, "controller_states": K.nstates,
+               "controller_fastest_pole_hz": float(np.abs(kp).max() / (2 * np.pi)) if kp.size else 0.0,
+               "effort_rolloff_hz": float(spec.effort_rolloff_hz),
+               "open_loop_modes_hz": [float(f) for f in model.modes().frequencies_hz],
+               "loop_at_a_time_disk_margins": {a: d.alpha for a, d in zip(ctrls, lm.disk)} if lm else {},
+               "multiloop_disk_margin": lm.multiloop.alpha if lm else float("nan"),
+               "sigma_min_I_plus_L": lm.sigma.beta if lm else float("nan"),
+               "passive_peaks": passive, "active_peaks": active,
+               "passive_peak_transmissibility": {c: v["transmissibility"] for c, v in passive.items()},
+               "active_peak_transmissibility": {c: v["transmissibility"] for c, v in active.items()},
+               "peak_transmissibility_ratio": {c: passive[c]["transmissibility"] / active[c]["transmissibility"]
+                                               for c in passive}}
+    ctrl = Controller(ctrl.sys, ctrl.kind, rig.id, ctrl.inputs, ctrl.outputs, {**ctrl.figures, **figures})
+    ol = pole_summary(plant)
+    return DesignResult(rig.id, ctrl, ol, pole_summary(cl, passive=ol), figures)
+
+
+# ----------------------------------------------------------------------------- hinf from a short spec
+def _effort_scales(dec: Declared) -> np.ndarray:
+    """Per actuator, the signal that statically moves the payload 1 m on the translation it
+    moves most: ``1 / max_i |(K^-1 b_j)_i|`` over the coordinates in m (all coordinates if
+    none is), in actuator units per m."""
+    if np.linalg.matrix_rank(dec.K) < dec.n:
+        raise DesignNotApplicable(f"rig '{dec.rig}': K is singular (a free rigid-body motion): the effort scale "
+                                  "needs a suspension on every coordinate; add mounts or try 'pid'")
+    G = np.abs(np.linalg.solve(dec.K, dec.B))
+    trans = [i for i, u in enumerate(dec.model.coordinate_units) if u == "m"]
+    m = G[trans or list(range(dec.n))].max(axis=0)
+    if np.any(m == 0):
+        raise DesignNotApplicable(f"rig '{dec.rig}': actuators {[a for a, x in zip(dec.actuators, m) if x == 0]} "
+                                  "move no translation; leave them out (actuators=...)")
+    return 1.0 / m
+
+
+def static_compliance_scales(model, actuators: Sequence[str]) -> dict:
+    """``{coordinate: (actuators, {actuator: 1 / |(K^-1 B)_{c,a}|})}`` over the actuators with a
+    static passive compliance on c (at least 1e-6 of the largest): for :func:`peaks`, the
+    compliance relative to its static passive value."""
+    num = model.numeric()
+    B = num.B[:, [model.inputs.index(a) for a in actuators]]
+    G0 = np.abs(np.linalg.solve(num.K, B))
+    comp = {}
+    for i, c in enumerate(model.coordinates):
+        keep = [j for j in range(len(actuators)) if G0[i, j] > 1e-6 * G0[i].max()]
+        if keep:
+            comp[c] = ([actuators[j] for j in keep], {actuators[j]: 1.0 / float(G0[i, j]) for j in keep})
+    return comp
+
+
+def generic_hinf_spec(rig, *, transmissibility_bound: float = 2.0, bandwidth_hz: float | None = None,
+                      sensor_noise_rel: float = 1e-3, effort_limit_rel: float = 5.0,
+                      force_disturbance_rel: float | None = 0.1, gamma_relax: float = 1.0, gamma_tol: float = 1e-3,
+                      actuators: Sequence[str] | None = None, sensors: Sequence[str] | None = None,
+                      dec: Declared | None = None) -> HinfSpec:
+    """The :class:`HinfSpec` of design ``hinf`` (see :func:`generic_hinf`)."""
+    from avis_design.synthesis import makeweight
+
+    for name, v in (("transmissibility_bound", transmissibility_bound), ("sensor_noise_rel", sensor_noise_rel),
+                    ("effort_limit_rel", effort_limit_rel)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ValueError(f"hinf: {name} must be a positive number, got {v!r}")
+    if force_disturbance_rel is not None and not force_disturbance_rel > 0:
+        raise ValueError(f"hinf: force_disturbance_rel must be positive or None, got {force_disturbance_rel!r}")
+    dec = dec or declared(rig, actuators, sensors)
+    model = dec.model
+    bad = list(dec.acceleration) + list(dec.other)
+    if bad:
+        raise DesignNotApplicable(
+            f"rig '{rig.id}': measurements {bad} are not pure positions or velocities; the H-infinity plant takes "
+            "the floor as displacement, where accelerations are improper: choose sensors=... (e.g. '<coordinate>_dot')")
+    meas = list(dec.velocity) + list(dec.position)
+    if not meas:
+        raise DesignNotApplicable(f"rig '{rig.id}' declares no measurement; give sensors=...")
+    if not model.floor_inputs and force_disturbance_rel is None:
+        raise DesignNotApplicable(f"rig '{rig.id}' has no floor inputs (no transmissibility) and "
+                                  "force_disturbance_rel=None leaves no disturbance: give force_disturbance_rel")
+    f_pos = dec.f_hz[dec.f_hz > 0]
+    if not f_pos.size:
+        raise DesignNotApplicable(f"rig '{rig.id}' has no suspension mode (all frequencies 0); try 'pid'")
+    ws = 2 * np.pi * float(f_pos.min())
+    bw = 10 * ws / (2 * np.pi) if bandwidth_hz is None else float(bandwidth_hz)
+    if not bw > 0:
+        raise ValueError(f"hinf: bandwidth_hz must be positive, got {bandwidth_hz!r}")
+    s_act = _effort_scales(dec)
+    eff = makeweight(1.0 / effort_limit_rel, 2 * np.pi * bw, 10.0) if effort_limit_rel > 1 else None
+    if eff is None:
+        raise ValueError(f"hinf: effort_limit_rel must exceed 1 (the weight must rise to 10 at high frequency), "
+                         f"got {effort_limit_rel}")
+    effort = {a: eff * (1.0 / s) for a, s in zip(dec.actuators, s_act)}
+    noise = {y: sensor_noise_rel * ws for y in dec.velocity} | {y: sensor_noise_rel for y in dec.position}
+    others = [i for i in model.inputs if i not in dec.actuators]
+    force = None
+    if force_disturbance_rel is not None:
+        force = {a: force_disturbance_rel * s for a, s in zip(dec.actuators, s_act)}
+        num = dec.model.numeric()
+        for o in others:  # undeclared inputs enter as disturbances of the same size
+            b = num.B[:, model.inputs.index(o)]
+            x = np.abs(np.linalg.solve(dec.K, b)).max()
+            force[o] = force_disturbance_rel / x if x > 0 else force_disturbance_rel
+    comp = static_compliance_scales(model, dec.actuators)
+    f_hz = _grid(dec, bw)
+    rows = np.linalg.norm(dec.B, axis=1)
+    payload = tuple(c for c, r in zip(model.coordinates, rows) if r > 1e-9 * rows.max())
+    return HinfSpec(payload=payload, measurements=tuple(meas), controls=tuple(dec.actuators),
+                    performance_weight=1.0 / transmissibility_bound, effort_weight=effort,
+                    floor_weight=1.0 if model.floor_inputs else None, force_weight=force, noise_weight=noise,
+                    gamma_relax=gamma_relax, gamma_tol=gamma_tol, pairs=tuple(_pairs(model)), compliance=comp,
+                    effort_rolloff_hz=bw, f_hz=f_hz,
+                    options={"transmissibility_bound": transmissibility_bound, "bandwidth_hz": bw,
+                             "sensor_noise_rel": sensor_noise_rel, "effort_limit_rel": effort_limit_rel,
+                             "force_disturbance_rel": force_disturbance_rel,
+                             "performance_coordinates": list(payload),
+                             "performance_left_out": [c for c in model.coordinates if c not in payload]})
+
+
+@register_generic("hinf")
+def generic_hinf(rig, *, transmissibility_bound: float = 2.0, bandwidth_hz: float | None = None,
+                 sensor_noise_rel: float = 1e-3, effort_limit_rel: float = 5.0,
+                 force_disturbance_rel: float | None = 0.1, gamma_relax: float = 1.0, gamma_tol: float = 1e-3,
+                 actuators: Sequence[str] | None = None, sensors: Sequence[str] | None = None) -> DesignResult:
+    """H-infinity output feedback from a short specification.
+
+    Generalized plant (all per unit normalised exogenous signal):
+
+    * w: floor displacement on every floor input (1 m or 1 rad per unit), a force disturbance
+      on every actuator of ``force_disturbance_rel * s_j`` (``s_j``: the actuator signal
+      that statically moves the payload 1 m on the translation it moves most) and on
+      every undeclared model input alike; sensor noise ``sensor_noise_rel * w_s`` on velocity
+      sensors (m/s) and ``sensor_noise_rel`` on position sensors (w_s = 2 pi f_1, the
+      lowest suspension mode: the noise relative to the sensor's response to floor motion
+      there);
+    * z: the absolute displacement of every coordinate an actuator acts on directly (nonzero
+      row of B; the others, e.g. the yaw of a rig with vertical actuators only, would fix
+      gamma at their passive peak) weighted ``1 / transmissibility_bound`` (|T| below the
+      bound on those axes at gamma <= 1) and every actuator signal weighted
+      ``makeweight(1 / effort_limit_rel, 2 pi bandwidth_hz, 10) / s_j``: at low frequency
+      up to ``effort_limit_rel * s_j`` per unit floor motion, rolling off above
+      ``bandwidth_hz`` (default 10 f_1);
+    * y: the declared position and velocity measurements (accelerations are refused).
+
+    Peak figures per coordinate over 0.1 f_1 .. max(bandwidth, 10 f_max): transmissibility
+    from the floor input of the same axis, and compliance as the peak over actuators of
+    ``|q_c / u_j|`` relative to its static passive value (1 at DC for the passive rig).
+
+    Then :func:`hinf_design`: gamma bisection, the controller's norm recomputed twice
+    (Hamiltonian iteration, frequency sweep), the physical loop checked by its poles.
+    """
+    dec = declared(rig, actuators, sensors)
+    spec = generic_hinf_spec(rig, transmissibility_bound=transmissibility_bound, bandwidth_hz=bandwidth_hz,
+                             sensor_noise_rel=sensor_noise_rel, effort_limit_rel=effort_limit_rel,
+                             force_disturbance_rel=force_disturbance_rel, gamma_relax=gamma_relax,
+                             gamma_tol=gamma_tol, dec=dec)
+    from avis_design.synthesis.hinfinity import SynthesisError
+
+    try:
+        return hinf_design(rig, dec.model, spec)
+    except SynthesisError as exc:
+        raise DesignNotApplicable(f"rig '{rig.id}': H-infinity synthesis failed: {exc}") from None
+
+
+# ----------------------------------------------------------------------------- mu
+def spread_ranges(rig, normal_sigmas: float = 3.0) -> dict:
+    """``{parameter: (lo, hi)}`` (SI) from the rig file's spreads: a uniform spread's range,
+    a normal one's mean +- ``normal_sigmas`` standard deviations."""
+    from avis_design.sweep import parse_param
+
+    out = {}
+    for name, p in getattr(rig, "parameters", {}).items():
+        if getattr(p, "spread", ""):
+            d = parse_param(name, rig)
+            out[name] = (d.a, d.b) if d.kind == "uniform" else (d.a - normal_sigmas * d.b, d.a + normal_sigmas * d.b)
+    return out
+
+
+def _mu_grid(loop, f_lo_hz: float, f_hi_hz: float, n_omega: int) -> np.ndarray:
+    """mu grid (rad/s): a log grid, every nominal closed-loop pole's |Im p| (+-1 %), and the
+    frequencies where the loop loses stability along the rays from the centre of the box."""
+    from avis_design.robust.montecarlo import crossing_frequencies
+
+    w = [2 * np.pi * np.logspace(np.log10(f_lo_hz), np.log10(f_hi_hz), n_omega)]
+    p = loop.poles(np.zeros(len(loop.names)))
+    im = np.abs(p.imag[p.imag > 0])
+    im = im[(im >= 2 * np.pi * f_lo_hz) & (im <= 2 * np.pi * f_hi_hz)]
+    w.append(np.concatenate([im * 0.99, im, im * 1.01]))
+    rays = crossing_frequencies(loop)
+    w.append(np.array([wc for _, wc in rays if wc > 0]))
+    return np.unique(np.concatenate(w)), rays
+
+
+def _mu_analysis(loop, omega: np.ndarray, bound: float) -> dict:
+    """mu upper bounds (Osborne D-scaling; real blocks as complex: an upper bound of real mu)
+    of robust stability and of robust performance ``|T| / bound`` on ``omega``."""
+    from avis_design.robust.analysis import robust_performance, robust_stability
+
+    rs = robust_stability(loop.stab, delta_inputs=loop.delta_inputs, delta_outputs=loop.delta_outputs,
+                          blk=loop.blk, omega=omega, method="osborne", compute_lower=False)
+    P = loop.perf
+    io = list(P.output_labels).index(loop.perf_output)
+    C, D = np.array(P.C, float), np.array(P.D, float)
+    C[io] /= bound
+    D[io] /= bound
+    Ps = control.ss(P.A, P.B, C, D, inputs=list(P.input_labels), outputs=list(P.output_labels))
+    w = omega[omega > 0]  # the velocity transmissibility is 0 at DC
+    rp = robust_performance(Ps, delta_inputs=loop.delta_inputs, delta_outputs=loop.delta_outputs, blk=loop.blk,
+                            perf_inputs=[loop.perf_input], perf_outputs=[loop.perf_output], omega=w,
+                            method="osborne", compute_lower=False)
+    return {"rs": rs, "rp": rp, "mu_rs": float(np.max(rs.mu.upper)), "mu_rp": float(rp.peak_upper)}
+
+
+@register_generic("mu")
+def generic_mu(rig, *, gamma_relax: tuple = (1.0, 2.0), transmissibility_bound: float = 2.0,
+               bandwidth_hz: float | None = None, sensor_noise_rel: float = 1e-3, effort_limit_rel: float = 5.0,
+               force_disturbance_rel: float | None = 0.1, normal_sigmas: float = 3.0, pair: tuple | None = None,
+               n_samples: int = 100, seed: int = 0, n_omega: int = 80,
+               actuators: Sequence[str] | None = None, sensors: Sequence[str] | None = None) -> DesignResult:
+    """Robust H-infinity by mu analysis over the rig file's parameter spreads.
+
+    Uncertainty: every parameter with a ``spread`` (:func:`spread_ranges`), one real scalar
+    block per parameter (repeated by the rank of its entry in M, D, K, B, K0, D0: the exact
+    LFT of :func:`~avis_design.robust.montecarlo.parametric_loop`), ``delta`` normalised to
+    the box ``[-1, 1]``.  Candidates: the ``hinf`` design's central controller at each
+    ``gamma_relax`` factor.  For each, mu upper bounds on a grid (:func:`_mu_grid`):
+    robust stability (certified radius ``1 / mu_rs`` in units of the box) and robust
+    performance of ``|T| / transmissibility_bound`` for ``pair`` (floor input, coordinate;
+    default the first axis the H-infinity performance weights): ``mu_rp < 1`` guarantees
+    ``|T| < bound`` over the whole box.
+    The candidate with the smallest ``mu_rp`` is kept: a mu-guided choice within the
+    H-infinity family, not D-K iteration.
+
+    Recomputation (exact, independent of mussv): ``n_samples`` uniform samples of the box
+    and the first crossings along rays to the vertices / axes give lower bounds,
+    ``mu_rs >= 1 / ||delta||`` of any destabilising delta and ``mu_rp >= min(|T(delta)| /
+    bound, 1 / ||delta||)`` (main loop theorem); every sample inside the certified radius
+    must be stable and every sample with ``||delta|| <= 1 / mu_rp`` must have
+    ``|T| / bound < mu_rp``.  Any violation (a grid that missed a peak) refuses the design.
+    """
+    from avis_design.margins import rig_loop_margins
+    from avis_design.robust import montecarlo as mc
+
+    ranges = spread_ranges(rig, normal_sigmas)
+    if not ranges:
+        raise DesignNotApplicable(f"rig '{rig.id}' gives no parameter a spread: mu needs the uncertainty; add "
+                                  "'spread = \"uniform:LO:HI\"' (with spread_source) to the rig file's uncertain "
+                                  "parameters, or use 'hinf'")
+    relax = tuple(float(g) for g in (gamma_relax if isinstance(gamma_relax, (tuple, list)) else (gamma_relax,)))
+    if not relax or any(not g >= 1 for g in relax):
+        raise ValueError(f"mu: gamma_relax must be factors >= 1, got {gamma_relax!r}")
+    if int(n_samples) < 1 or int(n_omega) < 10:
+        raise ValueError(f"mu: n_samples must be >= 1 and n_omega >= 10, got {n_samples!r}, {n_omega!r}")
+    dec = declared(rig, actuators, sensors)
+    model = dec.model
+    if not model.floor_inputs:
+        raise DesignNotApplicable(f"rig '{rig.id}' has no floor inputs: the mu design bounds the transmissibility")
+    from avis_design.synthesis.hinfinity import SynthesisError
+
+    best, tried = None, []
+    for g in relax:
+        spec = generic_hinf_spec(rig, transmissibility_bound=transmissibility_bound, bandwidth_hz=bandwidth_hz,
+                                 sensor_noise_rel=sensor_noise_rel, effort_limit_rel=effort_limit_rel,
+                                 force_disturbance_rel=force_disturbance_rel, gamma_relax=g, dec=dec)
+        spec = dataclasses.replace(spec, margins=False)
+        if pair is None:  # the first axis the H-infinity design weights
+            pair = next((pq for pq in spec.pairs if pq[1] in spec.payload), None)
+            if pair is None:
+                raise DesignNotApplicable(f"rig '{rig.id}': no floor -> coordinate pair on an actuated axis; give pair=")
+        pair = tuple(pair)
+        try:
+            res = hinf_design(rig, model, spec, kind="mu")
+        except SynthesisError as exc:
+            raise DesignNotApplicable(f"rig '{rig.id}': H-infinity synthesis failed: {exc}") from None
+        try:
+            loop = mc.parametric_loop(model, res.controller, ranges, pair=pair)
+        except ValueError as exc:
+            raise DesignNotApplicable(f"rig '{rig.id}': the spreads {sorted(ranges)} do not enter as an exact "
+                                      f"LFT ({exc}); give spreads to parameters that enter M, D, K, B affinely") from None
+        f1 = float(dec.f_hz[dec.f_hz > 0].min())
+        omega, rays = _mu_grid(loop, f1 / 20, 2 * float(spec.effort_rolloff_hz), int(n_omega))
+        mu = _mu_analysis(loop, omega, transmissibility_bound)
+        tried.append({"gamma_relax": g, "mu_rs_upper": mu["mu_rs"], "mu_rp_upper": mu["mu_rp"], "gamma": res.figures["gamma"]})
+        if best is None or mu["mu_rp"] < best[0]["mu_rp"]:
+            best = (mu, g, res, loop, omega, rays)
+    mu, g, res, loop, omega, rays = best
+    # exact recomputation by sampling the box
+    rng = np.random.default_rng(seed)
+    delta = rng.uniform(-1.0, 1.0, (int(n_samples), len(loop.names)))
+    ev = mc.evaluate_samples(loop, delta, omega[omega > 0])
+    r = ev["delta_norm"]
+    t_ray = min((t for t, _ in rays), default=np.inf)
+    unstable_r = float(np.min(r[~ev["stable"]])) if np.any(~ev["stable"]) else np.inf
+    mu_rs_lower = 1.0 / min(t_ray, unstable_r)
+    nominal = loop.gain(np.zeros(len(loop.names)), omega[omega > 0]).max() / transmissibility_bound
+    gn = np.where(ev["stable"], ev["gain"].max(axis=1), np.inf) / transmissibility_bound
+    with np.errstate(divide="ignore"):
+        mu_rp_lower = float(max(nominal, np.max(np.minimum(gn, 1.0 / r))))
+    inside = r < 1.0 / mu["mu_rs"]
+    ball = r <= 1.0 / mu["mu_rp"]
+    checks = {"stable inside the certified radius": bool(np.all(ev["stable"][inside])),
+              "destabilising radius >= certified radius": bool(mu_rs_lower <= mu["mu_rs"] * (1 + 1e-9)),
+              "sampled RP lower bound <= mu_rp upper": bool(mu_rp_lower <= mu["mu_rp"] * (1 + 1e-9)),
+              "|T| / bound < mu_rp in the RP ball": bool(np.all(gn[ball] < mu["mu_rp"] * (1 + 1e-9)))}
+    if not all(checks.values()):
+        raise DesignNotApplicable(f"rig '{rig.id}': the sampled spread box contradicts the mu bounds "
+                                  f"({[k for k, v in checks.items() if not v]}); refine the grid (n_omega)")
+    lm = rig_loop_margins(model, res.controller)
+    stable_all = bool(np.all(ev["stable"]))
+    figures = dict(res.figures)
+    figures.update({
+        "loop_at_a_time_disk_margins": {a: d.alpha for a, d in zip(res.controller.output_names, lm.disk)} if lm else {},
+        "multiloop_disk_margin": lm.multiloop.alpha if lm else float("nan"),
+        "sigma_min_I_plus_L": lm.sigma.beta if lm else float("nan"),
+        "uncertain_parameters": {k: [float(a), float(b)] for k, (a, b) in ranges.items()},
+        "mu_pair": list(pair), "gamma_relax": g, "candidates": tried, "n_omega_mu": int(omega.size),
+        "mu_rs_upper": mu["mu_rs"], "mu_rs_lower_sampled": float(mu_rs_lower),
+        "certified_radius": 1.0 / mu["mu_rs"], "robustly_stable_on_box": bool(mu["mu_rs"] < 1),
+        "mu_rp_upper": mu["mu_rp"], "mu_rp_lower_sampled": mu_rp_lower,
+        "transmissibility_bound_holds_on_box": bool(mu["mu_rp"] < 1),
+        "nominal_peak_transmissibility": float(nominal * transmissibility_bound),
+        "sampled_worst_peak_transmissibility": float(np.max(gn) * transmissibility_bound),
+        "n_samples": int(n_samples), "sampled_all_stable": stable_all, "mu_checks": checks})
+    ctrl = Controller(res.controller.sys, "mu", rig.id, res.controller.inputs, res.controller.outputs, dict(figures))
+    rs = mu["rs"]
+    curves = {"mu": {"f_hz": rs.omega / (2 * np.pi), "upper": np.asarray(rs.mu.upper),
+                     "lower": np.zeros_like(np.asarray(rs.mu.upper)),
+                     "what": "robust stability over the spread box (upper bound; lower: not computed)"}}
+    return DesignResult(rig.id, ctrl, res.open_loop, res.closed_loop, figures, curves)
