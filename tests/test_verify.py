@@ -85,7 +85,8 @@ def test_cli_export_and_verify(tmp_path):
     assert ok.exit_code == 0 and "result: PASS" in ok.output
     path.write_text(path.read_text().replace('"format_version": 1', '"format_version": 99'))
     bad = runner.invoke(main, ["verify", str(path)])
-    assert bad.exit_code == 1 and "FAIL" in bad.output
+    # a file of an unknown format version is bad input (exit 2), named with its path and field
+    assert bad.exit_code == 2 and str(path) in bad.output and "format_version" in bad.output, bad.output
 
 
 def test_cli_export_refuses_bad_format(tmp_path):

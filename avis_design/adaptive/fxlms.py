@@ -70,6 +70,7 @@ against a plain per-sample Python loop (:func:`reference_step_python`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -85,6 +86,16 @@ class DivergenceError(RuntimeError):
         super().__init__(message)
         self.sample = sample
         self.result = result
+
+
+def _short(value) -> str:
+    """repr of a value for an error message, cut to 60 characters (repr of a huge int can fail)."""
+    try:
+        text = repr(value)
+    except ValueError:  # an int beyond sys.get_int_max_str_digits()
+        digits = int(value.bit_length() * 0.30103) if isinstance(value, int) else "?"
+        return f"an int of about {digits} digits"
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 @dataclass
@@ -227,8 +238,10 @@ class FxLMS:
 
         ``probe_state`` (optional: files written before it existed restart the probe from
         ``seed``) sets the probe generator's position, so the probe sequence continues.
-        Raises ``ValueError`` naming the key on a missing key, a wrong type or a weight array
-        of the wrong shape / with non-finite entries.  Extra keys (e.g. the controller file's
+        Raises ``ValueError`` naming the key on a missing key, a wrong type, a number that is
+        not finite in float64 (also an int too large for it) or a weight array of the wrong
+        shape / with non-finite entries; the declared sizes are compared with the given
+        arrays before any array of the declared size is allocated.  Extra keys (e.g. the controller file's
         ``kind``, ``fs_hz``, signal names) are ignored unless ``strict``; a ``kind`` other than
         ``"fxlms"`` is an error.
         """
@@ -245,27 +258,47 @@ class FxLMS:
         kw = {}
         for k in cls._INT_FIELDS:
             v = d[k]
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-                raise ValueError(f"FxLMS state: key {k!r} must be an int, got {v!r}")
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f"FxLMS state: key {k!r} must be an int, got {_short(v)}")
             kw[k] = int(v)
         for k in cls._FLOAT_FIELDS:
             v = d[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
-                raise ValueError(f"FxLMS state: key {k!r} must be a finite number, got {v!r}")
-            kw[k] = float(v)
+            x = math.nan
+            if not isinstance(v, (bool, np.bool_)) and isinstance(v, (int, float, np.integer, np.floating)):
+                try:  # float() first: np.isfinite refuses ints beyond int64, float() overflows only past 1e308
+                    x = float(v)
+                except OverflowError:
+                    pass
+            if not math.isfinite(x):
+                raise ValueError(f"FxLMS state: key {k!r} must be a finite number, got {_short(v)}")
+            kw[k] = x
         for k in cls._BOOL_FIELDS:
             if not isinstance(d[k], (bool, np.bool_)):
-                raise ValueError(f"FxLMS state: key {k!r} must be a bool, got {d[k]!r}")
+                raise ValueError(f"FxLMS state: key {k!r} must be a bool, got {_short(d[k])}")
         seed = d["seed"]
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
-            raise ValueError(f"FxLMS state: key 'seed' must be an int or None, got {seed!r}")
+        if seed is not None and (isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer))):
+            raise ValueError(f"FxLMS state: key 'seed' must be an int or None, got {_short(seed)}")
         probe_state = None
         if "probe_state" in d:
             try:
                 probe_state = state_from_hex(d["probe_state"])
-            except ValueError:
+            except (TypeError, ValueError):
                 raise ValueError(f"FxLMS state: key 'probe_state' must be 16 hex digits, "
-                                 f"got {d['probe_state']!r}") from None
+                                 f"got {_short(d['probe_state'])}") from None
+        given = {}
+        for k in ("W", "V", "H"):  # the given arrays: their size is what the state really holds
+            try:
+                given[k] = np.asarray(d[k], dtype=float)
+            except (TypeError, ValueError, OverflowError):
+                raise ValueError(f"FxLMS state: key {k!r} is not a numeric array") from None
+        if min(kw[k] for k in ("n_ref", "n_act", "n_err", "n_w", "n_v")) >= 1:
+            # declared sizes against the given arrays before the constructor allocates by them
+            # (sizes below 1 are left to the constructor's own message)
+            n_h = max(kw["n_h"], 0)
+            for k, want in (("W", (kw["n_act"], kw["n_ref"], kw["n_w"])), ("V", (kw["n_err"], kw["n_act"], kw["n_v"])),
+                            ("H", (kw["n_err"], kw["n_ref"], n_h))):
+                if given[k].shape != want and not (k == "H" and n_h == 0 and given[k].size == 0):
+                    raise ValueError(f"FxLMS state: key {k!r} has shape {given[k].shape}, expected {want}")
         try:
             fx = cls(**kw, normalized=bool(d["normalized"]), remove_aux=bool(d["remove_aux"]),
                      seed=None if seed is None else int(seed))
@@ -274,10 +307,7 @@ class FxLMS:
         if probe_state is not None:
             fx.probe = ProbeNoise(fx.n_act, state=probe_state)
         for k, arr in (("W", fx.W), ("V", fx.V), ("H", fx.H)):
-            try:
-                a = np.asarray(d[k], dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"FxLMS state: key {k!r} is not a numeric array") from None
+            a = given[k]
             if arr.size == 0 and a.size == 0:
                 continue  # H with n_h = 0: [[[]]] or [] both fine
             if a.shape != arr.shape:

@@ -57,7 +57,12 @@ EPS64 = 2.0**-53  # unit roundoff of IEEE binary64
 
 
 def stability(poles, *, unit_tol: float = UNIT_TOL, cluster_tol: float = CLUSTER_TOL) -> dict:
-    """Stability summary of discrete poles (see module docstring)."""
+    """Stability summary of discrete poles (see module docstring).
+
+    The reader classifies a loaded file with this same function
+    (:func:`avis_design.export.jsonfile.matrix_stability`), with ``unit_tol`` widened to the
+    rounding error of the computed eigenvalues where that exceeds :data:`UNIT_TOL`.
+    """
     poles = np.asarray(poles, dtype=complex).reshape(-1)
     if poles.size == 0:
         return {"n_poles": 0, "max_abs_pole": 0.0, "margin": 1.0, "status": "stable"}

@@ -20,11 +20,18 @@ Steps, each reported pass/fail:
    the error units, not a plant's response: a stress test) its outputs and weights stay
    finite -- a divergence is stopped with the sample reported, never a NaN.
 
+A diverging simulation never passes: every comparison is NaN-aware (a NaN or Inf in the
+runtime's output or in a reference makes the deviation infinite, and the step fails, saying
+at which sample the output stopped being finite), and a step whose simulation raises
+(``ValueError``, ``ArithmeticError``, ``LinAlgError``) fails with that message.  The load step
+reports the reader's stability verdict (``ControllerFile.validation``).
+
 scipy and python-control simulate; the comparison and report are ours.
 """
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,9 +61,51 @@ class VerifyReport:
         return "\n".join(rows)
 
 
+_SIM_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError)
+
+
+def _nonfinite(*arrays) -> int | None:
+    """First sample (row) at which any of the records holds a NaN or Inf, else None."""
+    first = None
+    for a in arrays:
+        a = np.asarray(a, dtype=float)
+        if a.size == 0:
+            continue
+        a = a.reshape(a.shape[0], -1) if a.ndim else a.reshape(1, 1)
+        bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+        if bad.size and (first is None or bad[0] < first):
+            first = int(bad[0])
+    return first
+
+
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
-    scale = max(float(np.max(np.abs(b))), 1e-300)
-    return float(np.max(np.abs(a - b)) / scale)
+    """max|a - b| / max|b|; inf when either record holds a NaN or Inf (a diverged simulation)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if _nonfinite(a, b) is not None:
+        return math.inf
+    scale = max(float(np.max(np.abs(b), initial=0.0)), 1e-300)
+    return float(np.max(np.abs(a - b), initial=0.0) / scale)
+
+
+def _rms_rel(Y: np.ndarray, Yc: np.ndarray) -> float:
+    """RMS(Y - Yc) / RMS(Yc); inf for a non-finite record."""
+    if _nonfinite(Y, Yc) is not None:
+        return math.inf
+    peak = float(max(np.max(np.abs(Y), initial=0.0), np.max(np.abs(Yc), initial=0.0)))
+    if peak == 0.0:
+        return 0.0
+    Y, Yc = Y / peak, Yc / peak  # squares of huge (finite) outputs must not overflow to inf/inf
+    scale = max(float(np.sqrt(np.mean(Yc ** 2))), 1e-300)
+    return float(np.sqrt(np.mean((Y - Yc) ** 2)) / scale)
+
+
+def _worse(worst: float, dev: float) -> float:
+    """The larger deviation, NaN counting as infinitely large (the built-in max() would drop it)."""
+    return math.inf if math.isnan(dev) or math.isnan(worst) else max(worst, dev)
+
+
+def _diverged(where: str, k: int) -> str:
+    return f"simulation diverged: {where} is not finite from sample {k} on"
 
 
 def verify(path, *, n_samples: int = 4000, chirp_tol: float = 0.05) -> VerifyReport:
@@ -66,49 +115,27 @@ def verify(path, *, n_samples: int = 4000, chirp_tol: float = 0.05) -> VerifyRep
     report = VerifyReport(Path(path))
     try:
         rt = runtime.load(path)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, RecursionError, MemoryError) as exc:
         report.add("load", False, str(exc))
         return report
     f = rt.file
+    stab = (f.validation or {}).get("stability", {}).get("state_space") or {}
+    verdict = (f"; stability: {stab['status']} (max|z| = {stab['max_abs_pole']:.12g})" if stab else "")
+    if stab.get("status") not in (None, "stable", "marginal"):
+        verdict += f", exported with allow_unstable: {f.metadata.get('allow_unstable')}"
     report.add("load", True, f"format v{f.format_version}, sha256 {f.sha256[:12]}..., {rt.ninputs} in, {rt.noutputs} out, "
-                             f"fs {f.fs_hz:g} Hz, realization {f.realization}")
-    nx = f.A.shape[0]
-    dsys = (f.A, f.B, f.C, f.D, f.dt) if nx else (np.zeros((1, 1)), np.zeros((1, rt.ninputs)), np.zeros((rt.noutputs, 1)), f.D, f.dt)
-    worst = 0.0
-    for j in range(rt.ninputs):
-        U = np.zeros((n_samples, rt.ninputs))
-        U[0, j] = 1.0
-        Y = rt.run(U)
-        _, Yref, _ = scipy.signal.dlsim(dsys, U)
-        worst = max(worst, _rel(Y, Yref))
-    report.add("impulse", worst <= 1e-9, f"runtime vs dlsim of the file's state space: worst relative deviation {worst:.2e}")
-
-    cont = f.continuous_sys()
-    if cont is None:
-        report.add("chirp", None, "the controller was given discrete: no continuous design to compare with")
-    elif cont.nstates and np.max(np.real(cont.poles())) > 1e-9:
-        report.add("chirp", None, "continuous design is unstable: its response to a chirp grows without bound")
-    else:
-        t = np.arange(n_samples) * f.dt
-        f0, f1 = f.fs_hz / 1e4, f.fs_hz / 20
-        chirp = scipy.signal.chirp(t, f0=f0, t1=t[-1], f1=f1, method="logarithmic")
-        worst = 0.0
-        for j in range(rt.ninputs):
-            U = np.zeros((n_samples, rt.ninputs))
-            U[:, j] = chirp
-            Y = rt.run(U)
-            Yc = np.atleast_2d(control.forced_response(cont, t, U.T).outputs).T
-            scale = max(float(np.sqrt(np.mean(Yc ** 2))), 1e-300)
-            worst = max(worst, float(np.sqrt(np.mean((Y - Yc) ** 2)) / scale))
-        report.add("chirp", worst <= chirp_tol,
-                   f"runtime vs continuous design, log chirp {f0:g}-{f1:g} Hz: relative RMS error {worst:.3e} (tol {chirp_tol:g})")
-    if cont is not None and not (cont.nstates and np.max(np.real(cont.poles())) > 1e-9):
-        worst, at = _sine_check(rt, cont)
-        report.add("sines", worst <= chirp_tol,
-                   f"sine responses vs continuous design, fs/2000..fs/20: worst relative RMS deviation "
-                   f"{worst:.3e} at {at:.4g} Hz (tol {chirp_tol:g})")
-    if f.adaptation is not None:
-        _adaptation_check(report, path, rt, n_samples)
+                             f"fs {f.fs_hz:g} Hz, realization {f.realization}{verdict}")
+    with np.errstate(all="ignore"):  # overflow in a diverging replay is reported by the steps, not warned
+        for name, step in (("impulse", _impulse_step), ("chirp/sines", _continuous_steps)):
+            try:
+                step(report, rt, n_samples, chirp_tol)
+            except _SIM_ERRORS as exc:
+                report.add(name, False, f"simulation failed: {type(exc).__name__}: {exc}")
+        if f.adaptation is not None:
+            try:
+                _adaptation_check(report, path, rt, n_samples)
+            except _SIM_ERRORS as exc:
+                report.add("adaptation", False, f"simulation failed: {type(exc).__name__}: {exc}")
     try:
         rt.reset()
         rt.step(np.zeros(rt.ninputs + 1))
@@ -117,6 +144,62 @@ def verify(path, *, n_samples: int = 4000, chirp_tol: float = 0.05) -> VerifyRep
         report.add("input size", True, f"wrong-sized input refused ({exc})")
     rt.reset()
     return report
+
+
+def _impulse_step(report: VerifyReport, rt, n_samples: int, chirp_tol: float) -> None:
+    """Step 2: the runtime's impulse responses against scipy's dlsim of the file's state space."""
+    f = rt.file
+    nx = f.A.shape[0]
+    dsys = (f.A, f.B, f.C, f.D, f.dt) if nx else (np.zeros((1, 1)), np.zeros((1, rt.ninputs)), np.zeros((rt.noutputs, 1)), f.D, f.dt)
+    worst, bad = 0.0, None
+    for j in range(rt.ninputs):
+        U = np.zeros((n_samples, rt.ninputs))
+        U[0, j] = 1.0
+        Y = rt.run(U)
+        _, Yref, _ = scipy.signal.dlsim(dsys, U)
+        k = _nonfinite(Y, Yref)
+        if k is not None and bad is None:
+            bad = (j, k)
+        worst = _worse(worst, _rel(Y, Yref))
+    if bad is not None:
+        report.add("impulse", False, _diverged(f"the impulse response from input {bad[0]}", bad[1]))
+        return
+    report.add("impulse", worst <= 1e-9, f"runtime vs dlsim of the file's state space: worst relative deviation {worst:.2e}")
+
+
+def _continuous_steps(report: VerifyReport, rt, n_samples: int, chirp_tol: float) -> None:
+    """Steps 3 and 4: chirp and sines against the continuous design stored in the file."""
+    f = rt.file
+    cont = f.continuous_sys()
+    unstable = cont is not None and bool(cont.nstates) and not bool(np.max(np.real(cont.poles())) <= 1e-9)
+    if cont is None:
+        report.add("chirp", None, "the controller was given discrete: no continuous design to compare with")
+        return
+    if unstable:
+        report.add("chirp", None, "continuous design is unstable: its response to a chirp grows without bound")
+        return
+    t = np.arange(n_samples) * f.dt
+    f0, f1 = f.fs_hz / 1e4, f.fs_hz / 20
+    chirp = scipy.signal.chirp(t, f0=f0, t1=t[-1], f1=f1, method="logarithmic")
+    worst, bad = 0.0, None
+    for j in range(rt.ninputs):
+        U = np.zeros((n_samples, rt.ninputs))
+        U[:, j] = chirp
+        Y = rt.run(U)
+        Yc = np.atleast_2d(control.forced_response(cont, t, U.T).outputs).T
+        k = _nonfinite(Y, Yc)
+        if k is not None and bad is None:
+            bad = (j, k)
+        worst = _worse(worst, _rms_rel(Y, Yc))
+    if bad is not None:
+        report.add("chirp", False, _diverged(f"the chirp response from input {bad[0]}", bad[1]))
+    else:
+        report.add("chirp", worst <= chirp_tol,
+                   f"runtime vs continuous design, log chirp {f0:g}-{f1:g} Hz: relative RMS error {worst:.3e} (tol {chirp_tol:g})")
+    worst, at = _sine_check(rt, cont)
+    report.add("sines", worst <= chirp_tol,
+               f"sine responses vs continuous design, fs/2000..fs/20: worst relative RMS deviation "
+               f"{worst:.3e} at {at:.4g} Hz (tol {chirp_tol:g})" + (" (a response is not finite)" if math.isinf(worst) else ""))
 
 
 def _sine_check(rt, cont, *, n_freq: int = 6, periods: int = 4) -> tuple[float, float]:
@@ -137,12 +220,11 @@ def _sine_check(rt, cont, *, n_freq: int = 6, periods: int = 4) -> tuple[float, 
             U[:, j] = np.sin(2 * np.pi * f * t)
             Y = rt.run(U)
             Yc = np.atleast_2d(control.forced_response(cont, t, U.T).outputs).T
-            scale = float(np.sqrt(np.mean(Yc**2)))
-            if scale == 0.0:
-                continue
-            dev = float(np.sqrt(np.mean((Y - Yc) ** 2)) / scale)
-            if dev > worst:
-                worst, at = dev, float(f)
+            if _nonfinite(Y, Yc) is None and float(np.max(np.abs(Yc), initial=0.0)) == 0.0:
+                continue  # no response to compare with (an input the design does not use)
+            dev = _rms_rel(Y, Yc)
+            if not dev <= worst:  # also takes NaN/inf: a diverged replay is the worst case
+                worst, at = _worse(worst, dev), float(f)
     return worst, at
 
 

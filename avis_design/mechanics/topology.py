@@ -607,7 +607,7 @@ class _Reader:
         name = self.name(e["name"], f"{w}.name")
         w = f"sensors.{name}"
         kind = e["kind"]
-        if kind not in SENSOR_KINDS:
+        if not isinstance(kind, str) or kind not in SENSOR_KINDS:
             close = difflib.get_close_matches(str(kind), list(SENSOR_KINDS), n=1)
             hint = f"; did you mean '{close[0]}'?" if close else ""
             self.fail(f"{w}.kind", f"must be one of {list(SENSOR_KINDS)}, got {kind!r}{hint}")

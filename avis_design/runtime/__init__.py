@@ -1,8 +1,10 @@
 """Python reference runtime for avis_design controller files (own code, numpy only).
 
-``load(path)`` validates the file (schema, shapes, checksum) through
-:func:`avis_design.export.read_json` and returns a :class:`RuntimeController` that runs the
-realisation named in the file's metadata, one sample at a time:
+``load(path)`` validates the file through :func:`avis_design.export.read_json` (size and
+nesting limits, schema, shapes, finite numbers, checksum, stability unless
+``allow_unstable``, SOS equal to the state space; docs/controller_file.md) and returns a
+:class:`RuntimeController` that runs the realisation named in the file's metadata, one
+sample at a time:
 
 * ``"ss"``:  ``y[k] = C x[k] + D u[k]``, then ``x[k+1] = A x[k] + B u[k]``, x[0] = 0 (the
   convention of ``scipy.signal.dlsim``);
@@ -144,12 +146,14 @@ class RuntimeController:
 
 
 def load(path, *, adaptive: bool = True, on_divergence: str = "stop"):
-    """Load a controller file (validated: schema, shapes, checksum) into a runtime.
+    """Load a controller file (validated as :func:`avis_design.export.read_json` does) into a runtime.
 
     With an ``adaptation`` section and ``adaptive`` (default) the adaptive runtime is returned
     (``on_divergence``: ``"stop"`` freezes the weights with a warning, ``"raise"`` raises
     :class:`~avis_design.runtime.adaptive.AdaptationDiverged`); otherwise a
-    :class:`RuntimeController` running the file's fixed coefficients.
+    :class:`RuntimeController` running the file's fixed coefficients.  A file that is not a
+    valid controller file raises :class:`~avis_design.export.jsonfile.ControllerFileError`
+    (a ``ValueError``) naming the field, a missing one ``FileNotFoundError``.
     """
     from avis_design.export.jsonfile import read_json
 

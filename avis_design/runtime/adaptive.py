@@ -130,7 +130,7 @@ class FeAFRuntime(_AdaptiveRuntime):
         super().__init__(file, section, on_divergence)
         sec = self.section
         self.law = sec["law"]
-        lp = {k: float(v) for k, v in sec["law_parameters"].items()}
+        lp = {k: float(sec["law_parameters"][k]) for k in ("lam", "p0", "q", "r")}  # other keys are not read
         self.modified = bool(sec["modified_error"])
         self.warmup = int(sec["warmup_samples"])
         self.divergence_factor = float(sec["divergence_factor"])
@@ -338,6 +338,21 @@ class FxLMSRuntime(_AdaptiveRuntime):
 
 
 def make(file, **options):
-    """The adaptive runtime for a loaded :class:`~avis_design.export.jsonfile.ControllerFile`."""
+    """The adaptive runtime for a loaded :class:`~avis_design.export.jsonfile.ControllerFile`.
+
+    A set-up the runtime cannot build (e.g. :meth:`FxLMS.from_state_dict` or a gain law
+    refusing a value the file validator let through) raises
+    :class:`~avis_design.export.jsonfile.ControllerFileError` for the field ``adaptation``.
+    """
+    from avis_design.export.jsonfile import ControllerFileError
+
     kind = file.adaptation["kind"]
-    return {"feaf": FeAFRuntime, "fxlms": FxLMSRuntime}[kind](file, **options)
+    cls = {"feaf": FeAFRuntime, "fxlms": FxLMSRuntime}[kind]
+    try:
+        return cls(file, **options)
+    except ControllerFileError:
+        raise
+    except ValueError as exc:
+        if "on_divergence" in options and options["on_divergence"] not in ("stop", "raise"):
+            raise  # the caller's argument, not the file
+        raise ControllerFileError(file.path, "adaptation", f"cannot set up the {kind} runtime: {exc}") from None
