@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-all bench clean venv
+.PHONY: demo test test-all fuzz bench clean venv
 
 venv: $(STAMP)
 
@@ -26,6 +26,12 @@ test: $(STAMP)
 test-all: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test-all: no tests were collected" >&2; exit 1; fi; exit $$rc
+
+# The full reliability campaign (>= 10,000 rig files, >= 10,000 controller files, declarative
+# tables, >= 100 kills over the four writers); the fast subset runs in `make test`, and so do
+# the cache-poisoning and concurrency tests (tests/test_cache_security.py).
+fuzz: $(STAMP)
+	MPLBACKEND=Agg $(PY) -m pytest -q -s -m slow tests/reliability
 
 bench: $(STAMP)
 	$(PY) benchmarks/derive.py

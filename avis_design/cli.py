@@ -26,6 +26,8 @@ from pathlib import Path
 
 import click
 
+from avis_design.atomic import atomic_write
+
 EXIT_OK, EXIT_VERDICT, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 
 #: refusals of an argument by the library (exit 2), checked first: e.g. a SynthesisError
@@ -329,9 +331,8 @@ def _write_design(result, out: Path, fs: float, method: str, force: bool, extra:
     report = out / f"{result.rig}_{result.controller.kind}_report.txt"
     if report.exists() and not force:
         raise FileExistsError(f"{report} exists; use --force to overwrite")
-    tmp = report.with_suffix(".txt.tmp")
-    tmp.write_text("\n".join([result.report(), *extra]) + "\n", encoding="utf-8")
-    tmp.replace(report)
+    text = "\n".join([result.report(), *extra]) + "\n"
+    atomic_write(report, lambda fh: fh.write(text), force=True)
     paths["report"] = report
     if rig is not None:
         paths.update({f"png_{k}": v for k, v in write_design_figures(result, rig, out, force=force).items()})
@@ -538,13 +539,14 @@ def demo(rig: str, out: Path, force: bool) -> None:
     with _progress("deriving by Kane's method and by Lagrange"):
         kane, newton = r.derive("kane"), r.derive("newton")
         assert_symbolically_equal(kane, newton)
-    (out / f"{r.id}_model.json").write_text(json.dumps(kane.to_dict(), indent=2), encoding="utf-8")
+    model_text = json.dumps(kane.to_dict(), indent=2)
+    atomic_write(out / f"{r.id}_model.json", lambda fh: fh.write(model_text), force=True)
     click.echo(f"derivation: Kane == Lagrange for M, D, K, B, K0, D0 ({kane.n} coordinates)")
     modes = kane.modes()
     click.echo("modes [Hz]: " + ", ".join(f"{f:.2f}" for f in modes.frequencies_hz))
     with _progress("controllability and observability"):
         _, ctrb, obsv = _check_reports(r)
-    (out / f"{r.id}_check.txt").write_text(f"{ctrb}\n\n{obsv}\n", encoding="utf-8")
+    atomic_write(out / f"{r.id}_check.txt", lambda fh: fh.write(f"{ctrb}\n\n{obsv}\n"), force=True)
     click.echo(f"check: controllable={ctrb.controllable} observable={obsv.observable}")
     written = []
     kinds = designs.available(r)

@@ -130,7 +130,9 @@ def plot_curves(f_hz, curves_open: dict, curves_closed: dict, path=None):
         ax.legend(fontsize=8)
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=110)
+        from avis_design.atomic import atomic_write
+
+        atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=110), force=True, binary=True)
         plt.close(fig)
     return fig
 

@@ -39,6 +39,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from avis_design import rigs as _rigs
+from avis_design.atomic import atomic_write
 
 __all__ = ["build_report", "report_command", "loop_gains"]
 
@@ -113,7 +114,7 @@ class _Figures:
         fig.savefig(buf, format="png", dpi=90)
         plt.close(fig)
         data = buf.getvalue()
-        (self.folder / f"{name}.png").write_bytes(data)
+        atomic_write(self.folder / f"{name}.png", lambda fh: fh.write(data), force=True, binary=True)
         self.names.append(name)
         b64 = base64.b64encode(data).decode("ascii")
         return f'<img id="fig-{_esc(name)}" alt="{_esc(alt)}" src="data:image/png;base64,{b64}">'

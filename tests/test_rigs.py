@@ -219,7 +219,7 @@ def test_shipped_rig_files_pass_load_toml_unchanged():
                                              r"in field 'rig\.title'\)"),
     (b'[rig]\nid = "x\n', r"not valid TOML: .*line 2, column 8, in field 'rig\.id'"),
     (b'[parameters]\nk = { value = , unit = "m" }\n', r"Invalid value \(line 2, column 15, in field 'parameters\.k\.value'\)"),
-    (b'[parameters]\nk = { value = [1, 2\n', r"at the end of the file, in field 'parameters\.k\.value\[1\]'"),
+    (b'[parameters]\nk = { value = [1, 2\n', r"at the end of the file, line 2, in field 'parameters\.k\.value\[1\]'"),
     (b'[rig]\nid = "x"\n\n\ntitle = "t"\nid = "y"\n', r"field 'rig\.id'"),
     (b'[rig]\nid = "x"\nid = "y"', r"field 'rig\.id' is given twice \(lines 2 and 3\)"),
     (b'[parameters]\nk = { value = inf }\n', r"field 'parameters\.k\.value' must be a finite number, got inf"),

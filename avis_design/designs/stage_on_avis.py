@@ -144,7 +144,9 @@ def demo_cancellation_and_frequency(rig: Rig, model, out_dir: Path) -> list[str]
 
     out_dir = Path(out_dir)
     sim = reaction_force_cancellation(rig)
-    (out_dir / f"{rig.id}_cancellation.txt").write_text(sim.summary() + "\n", encoding="utf-8")
+    from avis_design.atomic import atomic_write
+
+    atomic_write(out_dir / f"{rig.id}_cancellation.txt", lambda fh: fh.write(sim.summary() + "\n"), force=True)
     f = np.logspace(0, 3, 400)
     sky = skyhook(model, axes=SKYHOOK_AXES, actuators=SKYHOOK_ACTUATORS)
     plot_curves(f, frequency_curves(model, f), frequency_curves(model, f, [sky]), out_dir / f"{rig.id}_frequency.png")

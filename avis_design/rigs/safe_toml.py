@@ -190,8 +190,9 @@ def _toml_message(text: str, message: str, path: Any) -> str:
     if scan.duplicate:
         field, first, again = scan.duplicate
         return f"{path}: not valid TOML: field '{field}' is given twice (lines {first} and {again})"
-    return f"{path}: not valid TOML: {reason} (at the end of the file" + (
-        f", in field '{scan.open}')" if scan.open else ")")
+    last = text.count("\n") + (0 if text.endswith("\n") else 1)  # where tomllib gave up
+    return f"{path}: not valid TOML: {reason} (at the end of the file, line {max(last, 1)}" + (
+        f", in field '{scan.open}')" if scan.open else "; something opened earlier is not closed)")
 
 
 # ------------------------------------------------------------------------------- the pre-scan
