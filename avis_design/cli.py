@@ -461,7 +461,8 @@ def verify(file: Path) -> None:
 @click.option("--param", "params", multiple=True, metavar="NAME=START:STOP:N [UNIT]",
               help="Parameter axis (repeatable); with --sample: NAME=uniform:LO:HI, NAME=normal:MEAN:STD, or a "
                    "bare NAME for the rig file's spread (no --param with --sample: every spread the file gives).")
-@click.option("--quantity", required=True, help="modes, L2, closed_loop, hinf_gamma.")
+@click.option("--quantity", required=True,
+              help="modes, closed_loop, hinf_gamma, robust_mc, or one the rig's derivation adds.")
 @click.option("-o", "--out", "out", type=click.Path(path_type=Path), required=True, help="Result file (.parquet or .csv).")
 @click.option("--scheduler", default=None, help="Dask scheduler address, or 'serial'; default: a local cluster.")
 @click.option("--workers", type=int, default=None, help="Workers of the local cluster.")
@@ -469,7 +470,7 @@ def verify(file: Path) -> None:
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--controller", default=None, help="Design whose closed loop the quantity evaluates.")
 @click.option("--tie", "ties", multiple=True, metavar="A=B", help="Parameter A follows parameter B (repeatable).")
-@click.option("--f-hz", "f_hz", default=None, metavar="START:STOP:STEP", help="Frequency grid for L2.")
+@click.option("--f-hz", "f_hz", default=None, metavar="START:STOP:STEP", help="Frequency grid [Hz] of frequency-domain quantities.")
 @_handle_errors
 def sweep(rig, params, quantity, out, scheduler, workers, sample, seed, controller, ties, f_hz) -> None:
     """Parameter sweep or Monte Carlo on RIG, on dask; resumable (done points are skipped)."""

@@ -1,7 +1,7 @@
 """Exact time-domain simulation of LTI loops driven by piecewise-cubic inputs.
 
 Generic: no rig here.  A rig's scenarios live with the rig's designs (seed 000's
-reaction-force cancellation: :func:`avis_design.designs.stage_on_avis.reaction_force_cancellation`).
+reaction-force cancellation: :func:`derivations.designs.stage_on_avis.reaction_force_cancellation`).
 
 Motion-stage scenarios have inputs that are piecewise cubic polynomials in time (a
 reference such as :func:`avis_design.trajectory.cubic_point_to_point` and its

@@ -11,11 +11,11 @@ Names are the rig file's parameter names; a unit may follow the numbers
 (``"k_x=0.8:1.2:5 kN/m"``) and is converted with pint to the SI unit the derivation
 declares (no unit: SI).  Parameters not swept keep the rig's values.
 
-Quantities (:data:`QUANTITIES`, or any :class:`Quantity` / :class:`FunctionQuantity`):
+Quantities (:data:`QUANTITIES`, a rig's own through its derivation's
+:data:`QUANTITIES_HOOK`, e.g. a seed's insertion loss ``L2``, or any :class:`Quantity` /
+:class:`FunctionQuantity`):
 
 ``modes``        undamped natural frequencies (Hz) along dim ``mode``;
-``L2``           seed 003 insertion loss L2 (dB, eq. 25) along dim ``f_hz`` (rigs
-                 ``two-path*``; the symmetric rig keeps the seed's symmetry, Sec. 5);
 ``closed_loop``  for a designed controller (``designs.design(rig, kind)`` at the nominal
                  values, kept fixed while the plant varies): closed-loop stability margin
                  ``-max Re(p)`` (1/s), stability flag, peak transmissibility and peak
@@ -87,7 +87,7 @@ from avis_design.units import UnitError, to_si
 from avis_design.validate import InputError
 
 __all__ = [
-    "Axis", "Distribution", "parse_param", "Quantity", "NaturalFrequencies", "InsertionLoss", "ClosedLoop",
+    "Axis", "Distribution", "parse_param", "Quantity", "NaturalFrequencies", "ClosedLoop",
     "HinfGamma", "RobustMonteCarlo", "robust_mc_report", "FunctionQuantity", "QUANTITIES", "make_quantity", "SweepSpec", "SweepResult", "run_sweep",
     "load_result", "summarize", "sweep_command", "SweepError", "local_cluster",
 ]
@@ -401,61 +401,6 @@ def _controller_kind(controller, name: str = "controller"):
     return controller
 
 
-class InsertionLoss(Quantity):
-    """Seed 003 L2 (dB) on ``f_hz`` (default the seed's 20-1000 Hz, 0.1 Hz grid), for the
-    rigs :mod:`avis_design.two_path` can evaluate (probed at the rig's values on one
-    frequency: no rig names here).
-
-    ``symmetric`` imposes the variant's tied parameters at every point through the
-    derivation's :data:`TIE_HOOK` (seed 003 Sec. 5: path 2 copies path 1), so sweeping
-    ``eta_m3`` moves ``eta_m4`` with it, as in Sec. 6.  Default (None): True when the rig's
-    own values already obey the hook (the symmetric variant), else False.
-    """
-
-    name = "L2"
-
-    def __init__(self, f_hz=None, symmetric: bool | None = None):
-        from avis_design.two_path import frequency_grid
-
-        self.f_hz = frequency_grid() if f_hz is None else _f_grid(f_hz)
-        if symmetric is not None:
-            _v.boolean(symmetric, "symmetric", error=SweepError)
-        self.symmetric = symmetric
-        self.tie: Callable | None = None
-
-    def prepare(self, rig, model):
-        from avis_design.two_path import insertion_loss_L2
-
-        try:  # the model the seed-003 formulas are written for has their parameters and matrices
-            insertion_loss_L2(model, self.f_hz[:1])
-        except Exception as exc:  # noqa: BLE001 - any failure means: not that model
-            raise SweepError(f"quantity 'L2' needs a two-path rig (seed 003); rig '{rig.id}' cannot be "
-                             f"evaluated ({type(exc).__name__}: {exc})"[:400], "quantity") from None
-        tie = getattr(rig.derivation_module(), TIE_HOOK, None)
-        if self.symmetric and tie is None:
-            raise SweepError(f"symmetric: rig '{rig.id}'s derivation declares no '{TIE_HOOK}' hook", "symmetric")
-        sym = (tie is not None and tie(rig.values) == rig.values) if self.symmetric is None else self.symmetric
-        out = InsertionLoss(self.f_hz, sym)
-        out.tie = tie if sym else None
-        return out
-
-    def variables(self):
-        return {"L2_dB": ("f_hz",)}
-
-    def coords(self):
-        return {"f_hz": self.f_hz}
-
-    def evaluate(self, model, values):
-        from avis_design.two_path import insertion_loss_L2
-
-        vals = self.tie(values) if self.symmetric else values
-        return {"L2_dB": insertion_loss_L2(model, self.f_hz, **_delta(model, vals))}
-
-    def describe(self):
-        f = self.f_hz
-        return {"name": self.name, "f_hz": [float(f[0]), float(f[-1]), int(f.size)], "symmetric": self.symmetric,
-                "f_sha256": hashlib.sha256(np.ascontiguousarray(f).tobytes()).hexdigest()}
-
 
 def _pair_label(pair) -> str:
     return f"{pair[0]}->{pair[1]}"
@@ -753,26 +698,48 @@ def robust_mc_report(result: "SweepResult") -> tuple[list[str], bool]:
     return lines, ok
 
 
-QUANTITIES: dict[str, type] = {"modes": NaturalFrequencies, "L2": InsertionLoss, "closed_loop": ClosedLoop,
+QUANTITIES: dict[str, type] = {"modes": NaturalFrequencies, "closed_loop": ClosedLoop,
                                "hinf_gamma": HinfGamma, "robust_mc": RobustMonteCarlo}
 
 
-def make_quantity(quantity, **options) -> Quantity:
-    """A :class:`Quantity` from a name in :data:`QUANTITIES` (with options) or an instance;
-    options the quantity does not take are refused (SweepError naming them)."""
+#: Derivation-module hook: a function returning ``{name: Quantity class}``, the rig's own sweep
+#: quantities (e.g. a seed's insertion loss), offered next to :data:`QUANTITIES` for that rig.
+QUANTITIES_HOOK = "sweep_quantities"
+
+
+def rig_quantities(rig) -> dict[str, type]:
+    """The quantities a rig's derivation provides through :data:`QUANTITIES_HOOK` ({} if none)."""
+    if rig is None:
+        return {}
+    hook = getattr(rig.derivation_module(), QUANTITIES_HOOK, None)
+    if hook is None:
+        return {}
+    table = hook()
+    if not (isinstance(table, dict) and all(isinstance(k, str) and isinstance(v, type) and issubclass(v, Quantity)
+                                            for k, v in table.items())):
+        raise SweepError(f"rig '{rig.id}': {QUANTITIES_HOOK}() must return {{name: Quantity class}}", "quantity")
+    return table
+
+
+def make_quantity(quantity, *, rig=None, **options) -> Quantity:
+    """A :class:`Quantity` from a name in :data:`QUANTITIES` or of the rig's own
+    (:func:`rig_quantities`), with options, or an instance; options the quantity does not take
+    are refused (SweepError naming them)."""
     import inspect
 
     if isinstance(quantity, Quantity):
         if options:
             raise SweepError(f"quantity options {sorted(options)}: a Quantity instance takes none", sorted(options)[0])
         return quantity
+    known_quantities = {**QUANTITIES, **rig_quantities(rig)}
     if callable(quantity):
         cls = FunctionQuantity
-    elif not isinstance(quantity, str) or quantity not in QUANTITIES:
-        raise SweepError(f"unknown quantity '{quantity}'; choose from {sorted(QUANTITIES)} or pass a Quantity",
-                         "quantity")
+    elif not isinstance(quantity, str) or quantity not in known_quantities:
+        own = f" (rig '{rig.id}' adds {sorted(rig_quantities(rig))})" if rig is not None and rig_quantities(rig) else ""
+        raise SweepError(f"unknown quantity '{quantity}'; choose from {sorted(known_quantities)}{own} or pass a "
+                         "Quantity", "quantity")
     else:
-        cls = QUANTITIES[quantity]
+        cls = known_quantities[quantity]
     known = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
     bad = sorted(set(options) - set(known))
     if bad:
@@ -1234,7 +1201,7 @@ def run_sweep(rig, params, quantity="modes", *, out=None, sample: int | None = N
     if tied_swept:
         raise SweepError(f"parameters {sorted(tied_swept)} are both swept and tied", "ties")
     _check_ties(spec, specs, rig)
-    q0 = make_quantity(quantity, **quantity_options)  # option errors before the derivation
+    q0 = make_quantity(quantity, rig=rig, **quantity_options)  # option errors before the derivation
     columns = spec.columns()
     model = rig.derive(method)
     q = q0.prepare_spec(rig, model, spec)
@@ -1408,11 +1375,11 @@ def sweep_command(rig: str, params: Sequence[str], quantity: str, out, scheduler
     """``avis-design sweep``: run (or resume) a sweep and write ``out`` (.parquet/.csv).
 
     ``params``: ``["NAME=START:STOP:N [UNIT]", ...]`` (or ``uniform:``/``normal:`` with
-    ``sample``); ``quantity``: modes | L2 | closed_loop | hinf_gamma | robust_mc (then the
+    ``sample``); ``quantity``: modes | closed_loop | hinf_gamma | robust_mc (then the
     comparison with mu's bounds and its verdict are printed too); ``scheduler``: None
     (LocalCluster of ``workers``), ``"serial"`` or a dask address; ``controller``: design
     kind for closed_loop/hinf_gamma; ``ties``: ``["eta_m4=eta_m3", ...]``; ``f_hz``:
-    ``"START:STOP:STEP"`` frequency grid for L2 / closed_loop.  Prints a summary (with
+    ``"START:STOP:STEP"`` frequency grid for closed_loop and the rig's own frequency quantities.  Prints a summary (with
     ``sample``: the distribution of stability margin and peak transmissibility).
     """
     params = _v.string_list(params, "params", error=SweepError)

@@ -30,7 +30,8 @@ import numpy as np
 
 def _plain_loop(etas) -> float:
     """Seconds for the L2 curves at ``etas`` in this process (imports and warm-up not timed)."""
-    from avis_design import rigs, two_path
+    from avis_design import rigs
+    from derivations import two_path_analysis as two_path
 
     model = rigs.load("two-path-symmetric").derive()
     f = two_path.frequency_grid()
@@ -68,7 +69,8 @@ def main() -> None:
 
     from dask.distributed import Client
 
-    from avis_design import rigs, sweep, two_path
+    from avis_design import rigs, sweep
+    from derivations import two_path_analysis as two_path
 
     rig = rigs.load("two-path-symmetric")
     model = rig.derive()

@@ -22,7 +22,7 @@ import control
 import numpy as np
 
 from avis_design import rigs
-from avis_design.designs import stage_on_avis_hinf, tcn25 as tcn25_designs
+from derivations.designs import stage_on_avis_hinf, tcn25 as tcn25_designs
 from avis_design.synthesis import examples as ex
 from avis_design.synthesis import hinf_norm, hinfsyn, lft_lower, makeweight
 from avis_design.synthesis.plants import avis_plant

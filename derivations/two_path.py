@@ -633,3 +633,10 @@ def printed_appendix_real_parts(corrected: bool = True) -> dict[str, sp.Expr]:
             + k1 * k3 * kb * a["D3"] * (e1 ** 2 + 2 * e1 * eb - 1))
         + 8 * ls ** 6 * lr ** 2 / D0 ** 4 * mu * k1 * k3 ** 2 * kb * a["E1"] * (1 - e1 ** 2 - 2 * e1 * eb))  # (A.25)
     return {"A_eta": A_eta, "B_eta": B_eta, "C_eta": C_eta}
+
+
+def sweep_quantities() -> dict:
+    """The rig's own sweep quantities (``avis_design.sweep`` hook): ``L2``, the seed's insertion loss."""
+    from derivations.two_path_analysis import InsertionLoss
+
+    return {"L2": InsertionLoss}

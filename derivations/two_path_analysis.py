@@ -2,8 +2,8 @@
 
 Liette, Dreyer & Singh, JSV 333 (2014), Sec. 5-6, for the rigs ``two-path`` and
 ``two-path-symmetric`` (model: :mod:`derivations.two_path`).  Rig-specific analysis, so it
-lives next to the rig's derivation (moved from ``avis_design.two_path``, which remains an
-alias of this module for existing importers).
+lives next to the rig's derivation; its sweep quantity ``L2`` (:class:`InsertionLoss`) reaches
+``avis_design.sweep`` through the derivation's ``sweep_quantities`` hook.
 
 At each frequency (harmonic, e^{i omega t}):
 
@@ -40,7 +40,9 @@ d_t = 0.4093 at 173.94 Hz [0.410, 173.9]; valleys vanish at eta_m3 = 0.4346, 104
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import scipy.optimize
@@ -306,3 +308,57 @@ def appendix_second_peak_iteration(model: MechanicalModel, eta0: float = 0.3, f0
         f = float(np.sqrt(lam_t) / (2 * np.pi))
         out.append(AppendixIterate(eta, f))
     return out
+
+
+# --- the sweep quantity L2 (avis_design.sweep, through derivations.two_path.sweep_quantities) ---
+from avis_design import sweep  # noqa: E402  (the sweep module imports nothing of this rig)
+
+
+class InsertionLoss(sweep.Quantity):
+    """Seed 003 L2 (dB) on ``f_hz`` (default the seed's 20-1000 Hz, 0.1 Hz grid), the sweep
+    quantity ``L2`` of the two-path rigs (their derivation's ``sweep_quantities`` hook).
+
+    ``symmetric`` imposes the variant's tied parameters at every point through the
+    derivation's :data:`sweep.TIE_HOOK` (seed 003 Sec. 5: path 2 copies path 1), so sweeping
+    ``eta_m3`` moves ``eta_m4`` with it, as in Sec. 6.  Default (None): True when the rig's
+    own values already obey the hook (the symmetric variant), else False.
+    """
+
+    name = "L2"
+
+    def __init__(self, f_hz=None, symmetric: bool | None = None):
+        self.f_hz = frequency_grid() if f_hz is None else sweep._f_grid(f_hz)
+        if symmetric is not None:
+            sweep._v.boolean(symmetric, "symmetric", error=sweep.SweepError)
+        self.symmetric = symmetric
+        self.tie: Callable | None = None
+
+    def prepare(self, rig, model):
+        try:  # the model the seed-003 formulas are written for has their parameters and matrices
+            insertion_loss_L2(model, self.f_hz[:1])
+        except Exception as exc:  # noqa: BLE001 - any failure means: not that model
+            raise sweep.SweepError(f"quantity 'L2' needs a two-path rig (seed 003); rig '{rig.id}' cannot be "
+                                   f"evaluated ({type(exc).__name__}: {exc})"[:400], "quantity") from None
+        tie = getattr(rig.derivation_module(), sweep.TIE_HOOK, None)
+        if self.symmetric and tie is None:
+            raise sweep.SweepError(f"symmetric: rig '{rig.id}'s derivation declares no '{sweep.TIE_HOOK}' hook",
+                                   "symmetric")
+        sym = (tie is not None and tie(rig.values) == rig.values) if self.symmetric is None else self.symmetric
+        out = InsertionLoss(self.f_hz, sym)
+        out.tie = tie if sym else None
+        return out
+
+    def variables(self):
+        return {"L2_dB": ("f_hz",)}
+
+    def coords(self):
+        return {"f_hz": self.f_hz}
+
+    def evaluate(self, model, values):
+        vals = self.tie(values) if self.symmetric else values
+        return {"L2_dB": insertion_loss_L2(model, self.f_hz, **sweep._delta(model, vals))}
+
+    def describe(self):
+        f = self.f_hz
+        return {"name": self.name, "f_hz": [float(f[0]), float(f[-1]), int(f.size)], "symmetric": self.symmetric,
+                "f_sha256": hashlib.sha256(np.ascontiguousarray(f).tobytes()).hexdigest()}

@@ -31,7 +31,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from avis_design import designs, hexapod, rigs
-from avis_design.designs import cubic_hexapod as hex_designs
+from derivations.designs import cubic_hexapod as hex_designs
 from avis_design.mechanics.model import assert_symbolically_equal
 from derivations import cubic_hexapod
 

@@ -41,7 +41,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from avis_design import rigs
-from avis_design.designs import cubic_hexapod_fxlms as fxd
+from derivations.designs import cubic_hexapod_fxlms as fxd
 
 OUT = Path(os.environ.get("AVIS_NOTEBOOK_OUT", "out/notebook"))
 OUT.mkdir(parents=True, exist_ok=True)
@@ -53,7 +53,7 @@ rig = rigs.load("cubic-hexapod")
 # %% [markdown]
 # ## The three runs
 # Tuning (``fxd.TUNING``, reasons and measurements in the docstring of
-# ``avis_design/designs/cubic_hexapod_fxlms.py``): a two-tap third filter H removes the tone
+# ``derivations/designs/cubic_hexapod_fxlms.py``): a two-tap third filter H removes the tone
 # from V's error (the tone otherwise distorts V along the direction it excites); the 6x6 run
 # identifies V longer (6 s) before control and adapts W three times faster than 2x2 does.
 

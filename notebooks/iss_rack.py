@@ -37,7 +37,7 @@ import sympy as sp
 from avis_design import rigs
 from avis_design.analysis import controllability, observability
 from avis_design.closed_loop import close_loop
-from avis_design.designs import iss_rack as designs
+from derivations.designs import iss_rack as designs
 from derivations import iss_rack
 
 OUT = Path(os.environ.get("AVIS_NOTEBOOK_OUT", "out/notebook"))

@@ -20,7 +20,7 @@
 # model lacks), (2) cover it with `ucover` (nominal + stable minimum-phase weights that
 # bound the deviation at every frequency point), and (3) run the D-K iteration `musyn`
 # on the textbook distillation example of Skogestad & Postlethwaite (Sec. 8.12).
-# The full TCN-25 design is `avis-design design tcn25 mu` (`avis_design/designs/tcn25_mu.py`).
+# The full TCN-25 design is `avis-design design tcn25 mu` (`derivations/designs/tcn25_mu.py`).
 
 # %%
 import os
@@ -33,7 +33,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from avis_design import rigs
-from avis_design.designs import tcn25_mu
+from derivations.designs import tcn25_mu
 from avis_design.robust.musyn import distillation_rp_plant, musyn
 from avis_design.robust.mussv import mussv
 from avis_design.robust.uncertainty import freqresp, parametric_lft, check_parametric, ucover

@@ -18,7 +18,7 @@
 # (eq. 67) with a double loop per axis.  Seed 004 (page 1) tunes cascade loops by relay
 # feedback and reads the loop speed ratio from the ultimate frequencies.  Last, the per-path
 # PID on seed 003's two-path rig: stiffness compensation of each stack plus collocated
-# damping (`avis_design.designs.two_path_pid`).
+# damping (`derivations.designs.two_path_pid`).
 
 # %%
 import os
@@ -116,7 +116,7 @@ assert ratios[0.1] > ratios[0.8] > 1
 # design-side rows of the model; performance on the structurally damped model K + iH.
 
 # %%
-from avis_design.designs import two_path_pid as tp
+from derivations.designs import two_path_pid as tp
 
 tpr = rigs.load("two-path")
 res_tp = design(tpr, "pid")

@@ -31,7 +31,7 @@ import numpy as np
 import sympy as sp
 
 from avis_design import rigs
-from avis_design.designs import stage_on_avis as stage_designs
+from derivations.designs import stage_on_avis as stage_designs
 from avis_design.analysis import controllability, observability
 from avis_design.controllers import skyhook
 from avis_design.frequency import frequency_curves, plot_curves

@@ -350,7 +350,7 @@ def _fake_entry_points(monkeypatch, *specs):
 def test_entry_points_register_designs(run, registry, tmp_path, monkeypatch):
     (tmp_path / "avis_cli_plugin_mod.py").write_text(
         "from avis_design.designs import register\n"
-        "from avis_design.designs.tcn25 import tcn25_pid\n"
+        "from derivations.designs.tcn25 import tcn25_pid\n"
         "register('my-table', 'plugin-pid')(tcn25_pid)\n", encoding="utf-8")
     (tmp_path / "avis_cli_plugin_fn.py").write_text(
         "from avis_design.designs import register_generic\n"
@@ -362,7 +362,7 @@ def test_entry_points_register_designs(run, registry, tmp_path, monkeypatch):
     _fake_entry_points(monkeypatch, ("by-module", "avis_cli_plugin_mod"), ("by-callable", "avis_cli_plugin_fn:setup"))
     assert registry.load_plugins() == ["by-module", "by-callable"]
     assert registry.load_plugins() == []  # each entry point is loaded once
-    from avis_design.designs.tcn25 import tcn25_pid
+    from derivations.designs.tcn25 import tcn25_pid
 
     assert registry.design_function("my-table", "plugin-pid") is tcn25_pid
     assert registry.available("my-table")[0] == "plugin-pid" and "plugin-generic" in registry.available("my-table")

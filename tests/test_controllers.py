@@ -6,7 +6,7 @@ import pytest
 import sympy as sp
 
 from avis_design import designs
-from avis_design.designs import stage_on_avis as stage_designs
+from derivations.designs import stage_on_avis as stage_designs
 from avis_design.closed_loop import close_loop, pole_summary
 from avis_design.controller import Controller, Signal
 from avis_design.controllers import pid_for_crossover, skyhook, stage_feedforward

@@ -47,7 +47,7 @@ def test_curves_match_the_hinf_module_peaks_and_the_exact_sensitivity_norm(stage
     with floor displacement input the acceleration outputs of the ready skyhook are improper."""
     from avis_design.closed_loop import close_loop
     from avis_design.controllers import skyhook
-    from avis_design.designs.stage_on_avis_hinf import peaks
+    from derivations.designs.stage_on_avis_hinf import peaks
 
     model = stage_rig.derive("kane")
     ctrl = skyhook(model, axes=("x1", "z1", "theta"), actuators=("F_x", "F_z", "M"), zeta=0.7, sensor="velocity")

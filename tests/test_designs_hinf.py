@@ -60,7 +60,7 @@ def test_tcn25_hinf(tcn25, tcn25_hinf, tmp_path):
     _exportable(res, model, tmp_path)
     assert res.closed_loop.stable
     # gamma verified independently: rebuild P and close it with the exported controller
-    from avis_design.designs.tcn25 import hinf_plant
+    from derivations.designs.tcn25 import hinf_plant
     gp = hinf_plant(tcn25)
     assert list(gp.y) == res.controller.input_names and list(gp.u) == res.controller.output_names
     g, _ = hinf_norm(lft_lower(gp.P, res.controller.sys, gp.nmeas, gp.ncon))
@@ -82,7 +82,7 @@ def test_stage_on_avis_hinf(stage_rig, stage_hinf, tmp_path):
     lo, hi = f["gamma_bounds"]
     assert lo <= f["gamma_opt"] <= hi * (1 + 1e-3)
     # gamma verified independently: rebuild P and close it with the exported controller
-    from avis_design.designs.stage_on_avis_hinf import hinf_plant
+    from derivations.designs.stage_on_avis_hinf import hinf_plant
     gp = hinf_plant(stage_rig)
     g, _ = hinf_norm(lft_lower(gp.P, res.controller.sys, gp.nmeas, gp.ncon))
     assert g == pytest.approx(f["gamma"], rel=1e-4)

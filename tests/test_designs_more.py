@@ -38,7 +38,7 @@ def hexapod():
 
 
 def test_hexapod_hinf_gamma_verified(hexapod):
-    from avis_design.designs.cubic_hexapod_hinf import hinf_plant
+    from derivations.designs.cubic_hexapod_hinf import hinf_plant
     from derivations import cubic_hexapod as ch
 
     rig, model, res = hexapod
@@ -92,7 +92,7 @@ def two_path_results():
 
 @pytest.mark.parametrize("rid", TWO_PATH)
 def test_two_path_hinf_gamma_verified(two_path_results, rid):
-    from avis_design.designs.two_path_hinf import design_controller, hinf_plant
+    from derivations.designs.two_path_hinf import design_controller, hinf_plant
 
     rig, model, res = two_path_results[rid]
     f = res.figures

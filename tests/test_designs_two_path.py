@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 
 from avis_design.closed_loop import close_loop, pole_summary  # noqa: E402
 from avis_design.controller import Controller, Signal  # noqa: E402
-from avis_design.designs import two_path_pid as tp  # noqa: E402
+from derivations.designs import two_path_pid as tp  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +117,7 @@ def test_pid_response_matches_a_viscous_equivalent_state_space(two_path, pid_res
 
 
 def test_pid_passive_response_matches_the_hinf_module(two_path):
-    from avis_design.designs.two_path_hinf import receiver_response
+    from derivations.designs.two_path_hinf import receiver_response
 
     _, model = two_path
     f = np.linspace(60, 350, 15)

@@ -5,7 +5,7 @@ import pytest
 
 from avis_design import rigs
 from avis_design.adaptive import fxlms, probe_noise
-from avis_design.designs import cubic_hexapod as designs
+from derivations.designs import cubic_hexapod as designs
 
 TONE = designs.TONE_HZ
 

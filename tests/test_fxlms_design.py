@@ -7,8 +7,8 @@ import pytest
 
 from avis_design import designs, export, rigs
 from avis_design.adaptive import fxlms
-from avis_design.designs import cubic_hexapod as hexd
-from avis_design.designs import cubic_hexapod_fxlms as fxd
+from derivations.designs import cubic_hexapod as hexd
+from derivations.designs import cubic_hexapod_fxlms as fxd
 
 TONE = hexd.TONE_HZ
 FS = 2000.0

@@ -21,14 +21,14 @@ RIG = "iss-rack"  # conftest gives the rig, kane and newton fixtures
 
 @pytest.fixture(scope="module")
 def hinf(rig, kane):
-    from avis_design.designs import iss_rack as d
+    from derivations.designs import iss_rack as d
 
     return d.iss_hinf_sf(rig, model=kane)
 
 
 @pytest.fixture(scope="module")
 def pid(rig, kane):
-    from avis_design.designs import iss_rack as d
+    from derivations.designs import iss_rack as d
 
     return d.iss_pid(rig, model=kane)
 
@@ -207,7 +207,7 @@ def test_hinf_state_feedback_verified(hinf, kane):
     assert fig["gamma_opt"] <= fig["gamma_design"] and fig["gamma_closed_loop"] <= fig["gamma_design"] * 1.001
     assert fig["riccati_residual_rel"] < 1e-8 and fig["K_equals_B2T_P"] < 1e-12  # eqs. (74), (75)
     # independent frequency sweep of w -> z: never above the certified norm
-    from avis_design.designs import iss_rack as d
+    from derivations.designs import iss_rack as d
 
     P = d.state_plant(kane)
     K = -hinf.controller.sys.D
@@ -223,7 +223,7 @@ def test_hinf_state_feedback_verified(hinf, kane):
 
 
 def test_hinf_bad_input(rig, kane, hinf):
-    from avis_design.designs import iss_rack as d
+    from derivations.designs import iss_rack as d
 
     with pytest.raises(ValueError, match="weights"):
         d.iss_hinf_sf(rig, n=0.0, model=kane)
@@ -232,7 +232,7 @@ def test_hinf_bad_input(rig, kane, hinf):
 
 
 def test_pid_decoupling_and_margins(pid, kane):
-    from avis_design.designs import iss_rack as d
+    from derivations.designs import iss_rack as d
 
     num = kane.numeric()
     Bstar, Kstar, lam = d.decoupler(kane)
@@ -255,7 +255,7 @@ def test_pid_decoupling_and_margins(pid, kane):
 
 
 def test_pid_bad_input(rig, kane):
-    from avis_design.designs import iss_rack as d
+    from derivations.designs import iss_rack as d
 
     with pytest.raises(ValueError, match="ratio"):
         d.iss_pid(rig, ratio=0.5, model=kane)

@@ -152,7 +152,7 @@ def _check_design(res, min_db):
 
 
 def test_tcn25_mu_design(tcn25_rig):
-    from avis_design.designs.tcn25_mu import tcn25_mu
+    from derivations.designs.tcn25_mu import tcn25_mu
 
     rig, model = tcn25_rig
     res = tcn25_mu(rig, model=model)

@@ -704,7 +704,7 @@ def test_c_runs_the_exported_hexapod_design_like_python(tmp_path):
     the probe position after its 14 s run) exported, then 1 s more on the post-step plant in the
     Python runtime and in C: C == Python (1e-12 over 100 samples, rounding limit over the second)."""
     from avis_design import designs, rigs
-    from avis_design.designs import cubic_hexapod as hexd
+    from derivations.designs import cubic_hexapod as hexd
 
     rig = rigs.load("cubic-hexapod")
     ctrl = designs.design(rig, "fxlms", fs_hz=2000.0).controller

@@ -4,7 +4,7 @@ import control
 import numpy as np
 import pytest
 
-from avis_design.designs.stage_on_avis import reaction_force_cancellation
+from derivations.designs.stage_on_avis import reaction_force_cancellation
 from avis_design.simulation import simulate_piecewise_cubic
 from avis_design.trajectory import cubic_point_to_point, cubic_point_to_point_breakpoints
 

@@ -10,7 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from avis_design import rigs, sweep, two_path
+from avis_design import rigs, sweep
+from derivations import two_path_analysis as two_path
 from avis_design.sweep import SweepError
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "sweeps.py"
@@ -68,7 +69,7 @@ def test_spec_rules(sym_rig):
         sweep.run_sweep(sym_rig, ["eta_m3=uniform:0.1:1"], "modes", scheduler="serial")
     with pytest.raises(SweepError, match="unknown quantity"):
         sweep.run_sweep(sym_rig, ["eta_m3=0.1:1:2"], "bogus", scheduler="serial")
-    with pytest.raises(SweepError, match="two-path rig"):
+    with pytest.raises(SweepError, match="unknown quantity 'L2'"):  # a quantity of the two-path rigs only
         sweep.run_sweep("stage-on-avis", ["k_x=80:90:2 N/mm"], "L2", scheduler="serial")
 
 

@@ -441,7 +441,9 @@ def build_setup(rig, *, fs_hz: float = 5000.0, weak_integrator_hz: float = 0.03,
                 stage_filter_hz: float = 300.0,
                 zeta: float = 1.0, pid_crossover_hz: float = 120.0) -> FeAFSetup:
     """Derive the FeAF set-up of ``stage-on-avis`` from the rig model (nominal values)."""
-    from avis_design.designs.stage_on_avis import stage_pid
+    from avis_design import designs  # the rig's own stage PID, through the design registry
+
+    stage_pid = designs.design_function(rig, "pid")
 
     fs_hz = float(fs_hz)
     if not np.isfinite(fs_hz) or fs_hz < 10 * pid_crossover_hz:

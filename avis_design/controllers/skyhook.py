@@ -39,8 +39,8 @@ def skyhook(
 ) -> Controller:
     """Modal skyhook controller for the payload coordinates ``axes``.
 
-    ``axes`` default: the coordinates driven by the actuators that act on them alone
-    (for ``stage-on-avis``: x1, z1, theta with F_x, F_z, M).  ``sensor``: "velocity"
+    ``axes`` default: the coordinates driven by the actuators that act on them alone (an
+    actuator whose B column has one non-zero entry).  ``sensor``: "velocity"
     (static gain on q_dot, N per m/s) or "acceleration" (q_ddot through weak integrators
     with corner ``weak_integrator_hz``).  Returns a :class:`Controller` whose outputs are
     the actuator forces.

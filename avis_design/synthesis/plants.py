@@ -218,8 +218,8 @@ def avis_plant(model, *, payload: Sequence[str], measurements: Sequence[str], co
     every control (``force_weight``, actuator units per unit w; compliance); ``None``
     leaves that channel out.  ``effort_weight`` on every control, ``noise_weight``
     (sensor units per unit n) on every measurement.  Rig inputs that are not controls
-    are treated as force disturbances weighted by ``force_weight`` (e.g. the stage force
-    of ``stage-on-avis``), and are dropped if ``force_weight`` is None.
+    are treated as force disturbances weighted by ``force_weight`` (e.g. the force of an
+    internal motion stage), and are dropped if ``force_weight`` is None.
     The rig state space uses ``floor="displacement"`` (no floor integrator states, which
     would be uncontrollable), so measurements must be positions or velocities.
     ``payload``, ``measurements``, ``controls``: non-empty sequences of names (a bare

@@ -397,7 +397,7 @@ def _warm(stage_kane):
     timed calls (the refusals themselves must not depend on them being fast)."""
     for rig_id in ("stage-on-avis", "two-path-symmetric"):
         RIG(rig_id).derivation_module()
-    import avis_design.two_path  # noqa: F401  (the L2 quantity's module)
+    import derivations.two_path_analysis  # noqa: F401  (the L2 quantity's module)
     from avis_design import designs
 
     designs.available("stage-on-avis")

@@ -28,7 +28,7 @@ from avis_design.controllers.floor_feedforward import (ActuatorModel, floor_feed
                                                        weak_integrator_drift_rms)
 from avis_design.design_figures import design_panels
 from avis_design.designs.base import DesignResult, register
-from avis_design.designs.stage_on_avis import _stage_plant, stage_pid
+from derivations.designs.stage_on_avis import _stage_plant, stage_pid
 from avis_design.rigs import Rig
 
 REPORT_HZ = (2.0, 5.0, 10.0, 24.0, 50.0, 100.0)

@@ -24,7 +24,7 @@ from avis_design.closed_loop import close_loop, pole_summary
 from avis_design.controllers import skyhook
 from avis_design.design_figures import design_panels
 from avis_design.designs.base import DesignResult, register
-from avis_design.designs.stage_on_avis import _stage_plant, stage_pid
+from derivations.designs.stage_on_avis import _stage_plant, stage_pid
 from avis_design.rigs import Rig
 
 

@@ -3,7 +3,7 @@
 Runs the multichannel filtered-x LMS with on-line secondary-path modelling
 (:mod:`avis_design.adaptive.fxlms`, seed 004 eqs. 4.4, 4.13, 4.17, 4.18 with the
 auxiliary-noise correction documented there) on the seed's section V experiment
-(:func:`avis_design.designs.cubic_hexapod.fxlms_scenario`: ZOH plant at ``fs_hz`` with one
+(:func:`derivations.designs.cubic_hexapod.fxlms_scenario`: ZOH plant at ``fs_hz`` with one
 sample of computation delay, base-acceleration tone at 62.4 Hz plus broadband noise, a
 payload-mass step half-way), then freezes the final weights W into a **discrete**
 state-space FIR (``sys.dt = 1/fs_hz``)::
@@ -71,7 +71,7 @@ from avis_design.adaptive import fxlms
 from avis_design.closed_loop import pole_summary
 from avis_design.controller import Controller, Signal
 from avis_design.designs.base import DesignResult, register
-from avis_design.designs.cubic_hexapod import TONE_HZ, _plant, fxlms_scenario
+from derivations.designs.cubic_hexapod import TONE_HZ, _plant, fxlms_scenario
 from avis_design.rigs import Rig
 
 # Tuning at fs = 2 kHz (n_v scales with fs to keep the model's length in seconds).

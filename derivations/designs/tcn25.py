@@ -1,6 +1,6 @@
 """Ready designs for ``tcn25`` (seed 001): modal-decoupled velocity feedback, and H-infinity.
 
-* ``pid``: seed 001's recommendation (:mod:`avis_design.designs.modal`) -- modal decoupling (mass-normalised modes of the
+* ``pid``: seed 001's recommendation (:mod:`derivations.designs.modal`) -- modal decoupling (mass-normalised modes of the
   6-DOF payload), then one SISO loop per mode: velocity feedback (a P term on the modal
   velocity from the six geophones, i.e. skyhook damping) with the gain
   ``kp_i = 2 (zeta - zeta_i) w_i`` that puts the modal damping at ``zeta`` (exact up to the
@@ -24,7 +24,7 @@ import numpy as np
 
 from avis_design.designs.base import DesignResult, register
 from avis_design.designs.generic import HinfSpec, hinf_design, hinf_spec_plant, static_compliance_scales
-from avis_design.designs.modal import modal_velocity_design
+from derivations.designs.modal import modal_velocity_design
 from avis_design.rigs import Rig
 from avis_design.synthesis import makeweight
 
