@@ -38,7 +38,7 @@ from pathlib import Path
 import control
 import numpy as np
 
-from avis_design.frequency import aligned_input, frequency_curves, loop_response
+from avis_design.frequency import aligned_input, floor_pairs, frequency_curves, loop_response
 from avis_design.margins import disk_margins_loop_at_a_time, loop_at_a_time, rig_loop_transfer
 
 __all__ = ["write_design_figures", "design_curves", "design_panels", "figure_paths"]
@@ -51,15 +51,6 @@ def _grid(model, n: int = 800) -> np.ndarray:
     f = f[f > 0]
     lo, hi = (0.1 * f.min(), 10 * f.max()) if f.size else (0.1, 1000.0)
     return np.logspace(np.log10(lo), np.log10(hi), n)
-
-
-def _floor_pairs(model) -> list[tuple[str, str]]:
-    """(floor input, coordinate it drives most through K0 relative to that coordinate's other
-    floor inputs), per floor input: x0 -> x1, theta0 -> theta (not the largest entry, which
-    mixes N and N m)."""
-    K0 = np.abs(np.asarray(model.numeric().K0, dtype=float)) + np.abs(np.asarray(model.numeric().D0, dtype=float))
-    score = K0 / np.maximum(np.linalg.norm(K0, axis=1, keepdims=True), 1e-300)
-    return [(fl, model.coordinates[int(np.argmax(score[:, j]))]) for j, fl in enumerate(model.floor_inputs)]
 
 
 def _aligned_coordinate(model, actuator: str) -> str:
@@ -92,7 +83,7 @@ def design_curves(result, rig, f_hz: np.ndarray | None = None) -> dict:
     closable = all((n[2:] if n.startswith("e_") else n) in known for n in ctrl.input_names)
     out = {"f_hz": f, "closable": closable}
     if model.floor_inputs:
-        pairs = _floor_pairs(model)
+        pairs = list(floor_pairs(model))
         out["kind"] = "floor"
         out["open"] = frequency_curves(model, f, (), pairs=pairs, compliance=comp)
         out["closed"] = frequency_curves(model, f, [ctrl], pairs=pairs, compliance=comp) if closable else None

@@ -117,7 +117,8 @@ def test_builtin_hinf_designs_are_configurations_of_one_body(tcn25, tcn25_hinf, 
     """tcn25 and stage-on-avis (and cubic-hexapod, tests/test_designs_more.py) run
     designs.generic.hinf_design: the same figure keys besides their own options, and their
     plants are the specs' plants."""
-    from avis_design.designs import generic, stage_on_avis_hinf, tcn25 as t
+    from avis_design.designs import generic
+    from derivations.designs import stage_on_avis_hinf, tcn25 as t
 
     own = {"tcn25": {"transmissibility_bound", "effort_scale_v_per_m", "noise_m_s"},
            "stage-on-avis": {"bound", "noise", "effort_order"}}

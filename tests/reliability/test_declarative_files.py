@@ -79,9 +79,12 @@ def _alarm(signum, frame):
 
 
 def _outcome(path: Path) -> str:
+    """Outcome of loading ``path`` (and deriving it by the direct route if it loads).  "Over 1 s"
+    is measured in this process's CPU time (a 2-core machine shared with other test processes
+    swings wall time tenfold); a wall-clock alarm at 10 s stops a load that hangs."""
     signal.signal(signal.SIGALRM, _alarm)
-    signal.setitimer(signal.ITIMER_REAL, 1.0)
-    t0 = time.perf_counter()
+    signal.setitimer(signal.ITIMER_REAL, 10.0)
+    c0 = time.process_time()
     try:
         rig = rigs.load(path)
         outcome = "valid"
@@ -93,6 +96,9 @@ def _outcome(path: Path) -> str:
         return f"foreign {type(exc).__name__}: {exc}"[:200]
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
+    if time.process_time() - c0 > 1.0:
+        return "slow"
+    c1 = time.process_time()
     if outcome == "valid":
         try:
             rig.derive("newton").numeric()
@@ -100,7 +106,7 @@ def _outcome(path: Path) -> str:
             return "refused" if isinstance(exc, (EquilibriumError, rigs.RigError)) else f"derive ValueError: {exc}"[:200]
         except Exception as exc:  # noqa: BLE001
             return f"derive foreign {type(exc).__name__}: {exc}"[:200]
-    if time.perf_counter() - t0 > 5.0:
+    if time.process_time() - c1 > 5.0:
         return "slow derive"
     return outcome
 
