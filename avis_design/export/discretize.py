@@ -114,7 +114,7 @@ def _matched(sys: control.StateSpace, dt: float) -> control.StateSpace:
       z = exp(j 2 pi f_ref dt)).  Its sign is the one that makes the two responses agree in
       sign of the real part of their ratio.
 
-    Realisation (issue 6): ``A_d = expm(A dt)`` (scipy), whose eigenvalues are exactly the
+    Realisation: ``A_d = expm(A dt)`` (scipy), whose eigenvalues are exactly the
     mapped poles exp(p dt) with the Jordan structure of A; ``B_d`` is the ZOH input matrix.
     ``C_d, D_d`` (own code) are the real least-squares solution of
     ``C_d (q I - A_d)^-1 B_d + D_d = prod(q - z_d) / prod(q - p_d)`` at 8(n+1) points q on the

@@ -33,13 +33,12 @@ For a SISO controller there is one cascade; for a square MIMO controller whose o
 transfer functions are identically zero (decoupled) there is one cascade per channel ``i``,
 from input ``i`` to output ``i``.  SOS for a coupled MIMO controller is refused.
 
-Acceptance of a cascade (issue 6, fixed): one function, :func:`sos_vs_ss`, decides, both in
+Acceptance of a cascade: one function, :func:`sos_vs_ss`, decides, both in
 :func:`sos_realization` (refusal) and in the ``sos_vs_ss`` export check: the H-infinity-relative
-:func:`sos_deviation` of the cascade from the *real-Schur* realisation :func:`ss_realization`.
-Before, the refusal measured against the system's own realisation (e.g. the companion form
-of the old matched discretisation), whose frequency response differs from the Schur one's at
-the 1e-6 level for ill-conditioned 6th/7th-order controllers: a controller was refused at a
-deviation of 1.7e-6 that the documented measure put at 6.4e-7.
+:func:`sos_deviation` of the cascade from the *real-Schur* realisation :func:`ss_realization`
+(the realisation the file carries).  Measuring against any other realisation of the system
+(e.g. a companion form) would mix in its own rounding, which for ill-conditioned
+6th/7th-order controllers is at the 1e-6 level.
 """
 
 from __future__ import annotations

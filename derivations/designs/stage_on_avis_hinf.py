@@ -18,17 +18,15 @@ sweep): the near-optimal central controller is needlessly high-gain.  The closed
 re-checked with :func:`~avis_design.closed_loop.close_loop`.
 The controller maps the three velocities to F_x, F_z, M (N, N, N m), ``u = K y``.
 
-Re-weighting (issue 4).  The first version (first-order effort weight with poles at
-2.4 kHz, noise 1e-3, controller at gamma_opt) had controller poles at 1.2, 1.7 and
-7.0 kHz: the fast ones belong to the estimator, set by the small sensor noise; they did
-not move with the effort weight or gamma.  Noise 2e-2 brings them to 1.2 kHz (the loop's
-own dynamics end with the 108 Hz closed-loop poles; the effort weight's poles are at
-765 Hz).  Its "MIMO margin" 0.015 was sigma_min(I + L) at the plant input, which mixes N
-and N m (k_theta/k_x ~ 4e-3) and stays 0.015 here: the unit-invariant simultaneous disk
-margin (:func:`avis_design.margins.disk_margin_multiloop`) was 0.72 before and is 0.60
-now (the steeper effort roll-off costs a little phase), loop at a time 0.69-0.96 (was
-0.82-1.17).  Peak |T| 0.74 / 0.74 / 0.59 (was 0.81 / 0.75 / 0.72), peak |k C| 0.52 /
-0.74 / 0.59 (was 0.62 / 0.75 / 0.76) for x1 / z1 / theta; gamma 3.31 at gamma_opt 3.05.
+Weighting.  The sensor-noise weight is 2e-2, not smaller: the fast controller poles belong to
+the estimator and are set by the sensor noise (at 1e-3 they sit at 1.7 and 7.0 kHz and do not
+move with the effort weight or gamma); at 2e-2 they are at 1.2 kHz, with the loop's own
+dynamics ending at the 108 Hz closed-loop poles and the effort weight's poles at 765 Hz.
+Robustness is judged by the unit-invariant simultaneous disk margin
+(:func:`avis_design.margins.disk_margin_multiloop`), 0.60 (loop at a time 0.69-0.96), not by
+sigma_min(I + L) at the plant input, which mixes N and N m (k_theta/k_x ~ 4e-3).  Peak |T|
+0.74 / 0.74 / 0.59, peak |k C| 0.52 / 0.74 / 0.59 for x1 / z1 / theta; gamma 3.31 at
+gamma_opt 3.05 (tests/test_designs_hinf.py).
 
 Library use: python-control (interconnection, containers); synthesis and norms are ours
 (:mod:`avis_design.synthesis`).
