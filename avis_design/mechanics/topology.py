@@ -322,9 +322,6 @@ class _Reader:
         raise TopologyError(f"{self.path}: field '{where}' {msg}")
 
     def table(self, entry: Any, where: str, allowed: set[str], required: set[str]) -> dict:
-        if isinstance(entry, dict) and where.endswith("]") and isinstance(entry.get("name"), str) \
-                and entry["name"].isidentifier() and len(entry["name"]) <= 64:
-            where = f"{where.rsplit('[', 1)[0]}.{entry['name']}"  # name the element, not its index
         if not isinstance(entry, dict):
             self.fail(where, f"must be a table, got {type(entry).__name__}")
         for key in entry:
@@ -338,9 +335,18 @@ class _Reader:
         return entry
 
     def name(self, value: Any, where: str) -> str:
-        if not isinstance(value, str) or not value.isidentifier() or len(value) > 64:
+        if not _is_name(value):
             self.fail(where, f"must be an identifier (letters, digits, _; up to 64 characters), got {value!r}")
         return value
+
+    def element(self, key: str, i: int, entry: Any, allowed: set[str], required: set[str]) -> tuple[dict, str, str]:
+        """(table, name, field prefix ``key.name``) of the i-th element of ``[[key]]``; every element
+        has a ``name`` and may have a ``description``.  Errors name the element by its name
+        when it has a usable one, else by its index."""
+        named = isinstance(entry, dict) and _is_name(entry.get("name"))
+        where = f"{key}.{entry['name']}" if named else f"{key}[{i}]"
+        entry = self.table(entry, where, allowed | {"name", "description"}, required | {"name"})
+        return entry, self.name(entry["name"], f"{where}.name"), where
 
     def expr(self, value: Any, where: str, unit: str | None = None, rule: str = "any") -> sp.Expr:
         e = expression(value, where, self.path, self.symbols)
@@ -407,11 +413,7 @@ class _Reader:
         bodies: list[Body] = []
         single = len(raw_bodies) + len(self.elements("guided")) == 1
         for i, b in enumerate(raw_bodies):
-            w = f"bodies[{i}]"
-            b = self.table(b, w, {"name", "mass", "inertia", "com", "moves", "coordinates", "description"},
-                           {"name", "mass"})
-            name = self.name(b["name"], f"{w}.name")
-            w = f"bodies.{name}"
+            b, name, w = self.element("bodies", i, b, {"mass", "inertia", "com", "moves", "coordinates"}, {"mass"})
             moves = self.moves(b.get("moves", list(DOFS)), f"{w}.moves")
             inertia = self.inertia(b.get("inertia"), f"{w}.inertia", moves)
             default = moves if single else tuple(f"{name}_{d}" for d in moves)
@@ -419,11 +421,9 @@ class _Reader:
                                self.vector(b.get("com", [0, 0, 0]), f"{w}.com"), moves,
                                self.coordinates(b.get("coordinates"), f"{w}.coordinates", moves, default)))
         for i, g in enumerate(self.elements("guided")):
-            w = f"guided[{i}]"
-            g = self.table(g, w, {"name", "on", "mass", "inertia", "at", "direction", "coordinate", "measure", "axis",
-                                  "stiffness", "damping", "description"}, {"name", "on", "mass", "at", "direction"})
-            name = self.name(g["name"], f"{w}.name")
-            w = f"guided.{name}"
+            g, name, w = self.element("guided", i, g, {"on", "mass", "inertia", "at", "direction", "coordinate",
+                                                       "measure", "axis", "stiffness", "damping"},
+                                      {"on", "mass", "at", "direction"})
             carrier = self.ref(g["on"], f"{w}.on", bodies, floor_ok=False)
             measure = g.get("measure", "relative")
             if measure not in ("relative", "absolute"):
@@ -504,11 +504,9 @@ class _Reader:
         self.fail(where, "must be [Ixx, Iyy, Izz], [Ixx, Iyy, Izz, Ixy, Iyz, Izx] or a 3x3 list (kg m^2 about the CoM)")
 
     def isolator(self, i: int, e: dict, bodies) -> Isolator:
-        w = f"isolators[{i}]"
-        e = self.table(e, w, {"name", "body", "to", "at", "axes", "stiffness", "damping", "rotational_stiffness",
-                              "rotational_damping", "loss_factor", "description"}, {"name", "body", "at"})
-        name = self.name(e["name"], f"{w}.name")
-        w = f"isolators.{name}"
+        e, name, w = self.element("isolators", i, e, {"body", "to", "at", "axes", "stiffness", "damping",
+                                                      "rotational_stiffness", "rotational_damping", "loss_factor"},
+                                  {"body", "at"})
         body = self.ref(e["body"], f"{w}.body", bodies, floor_ok=False)
         to = self.ref(e.get("to", FLOOR), f"{w}.to", bodies)
         if to == body:
@@ -531,11 +529,9 @@ class _Reader:
                         self.triple(e.get("loss_factor"), f"{w}.loss_factor", "", "nonnegative"))
 
     def strut(self, i: int, e: dict, bodies):
-        w = f"struts[{i}]"
-        e = self.table(e, w, {"name", "body", "at", "to", "to_at", "stiffness", "damping", "loss_factor", "length",
-                              "actuator", "sensor", "description"}, {"name", "body", "at", "to_at", "stiffness"})
-        name = self.name(e["name"], f"{w}.name")
-        w = f"struts.{name}"
+        e, name, w = self.element("struts", i, e, {"body", "at", "to", "to_at", "stiffness", "damping",
+                                                   "loss_factor", "length", "actuator", "sensor"},
+                                  {"body", "at", "to_at", "stiffness"})
         body = self.ref(e["body"], f"{w}.body", bodies, floor_ok=False)
         to = self.ref(e.get("to", FLOOR), f"{w}.to", bodies)
         a, b = self.vector(e["at"], f"{w}.at"), self.vector(e["to_at"], f"{w}.to_at")
@@ -581,11 +577,8 @@ class _Reader:
         return value.strip() or "1"
 
     def actuator(self, i: int, e: dict, bodies) -> Actuator:
-        w = f"actuators[{i}]"
-        e = self.table(e, w, {"name", "body", "at", "direction", "kind", "reacts_on", "gain", "unit", "description"},
-                       {"name", "body", "direction"})
-        name = self.name(e["name"], f"{w}.name")
-        w = f"actuators.{name}"
+        e, name, w = self.element("actuators", i, e, {"body", "at", "direction", "kind", "reacts_on", "gain", "unit"},
+                                  {"body", "direction"})
         kind = e.get("kind", "force")
         if kind not in ("force", "moment"):
             self.fail(f"{w}.kind", f"must be 'force' or 'moment', got {kind!r}")
@@ -601,11 +594,8 @@ class _Reader:
                         react, self.expr(e.get("gain", 1), f"{w}.gain", _per(natural, unit)), unit)
 
     def sensor(self, i: int, e: dict, bodies, struts) -> SensorSpec:
-        w = f"sensors[{i}]"
-        e = self.table(e, w, {"name", "kind", "body", "at", "direction", "relative_to", "strut", "gain", "unit",
-                              "description"}, {"name", "kind"})
-        name = self.name(e["name"], f"{w}.name")
-        w = f"sensors.{name}"
+        e, name, w = self.element("sensors", i, e, {"kind", "body", "at", "direction", "relative_to", "strut",
+                                                    "gain", "unit"}, {"kind"})
         kind = e["kind"]
         if not isinstance(kind, str) or kind not in SENSOR_KINDS:
             close = difflib.get_close_matches(str(kind), list(SENSOR_KINDS), n=1)
@@ -639,6 +629,11 @@ class _Reader:
         at = self.vector(e["at"], f"{w}.at") if "at" in e else b.com
         return SensorSpec(name, kind, body, at, self.vector(e["direction"], f"{w}.direction", None, unit_vector=True),
                           rel, "", gain, unit, desc)
+
+
+def _is_name(value: Any) -> bool:
+    """An element, coordinate or signal name: an identifier of up to 64 characters."""
+    return isinstance(value, str) and value.isidentifier() and len(value) <= 64
 
 
 def _per(num: str, den: str) -> str:
