@@ -151,20 +151,30 @@ def _impulse_step(report: VerifyReport, rt, n_samples: int, chirp_tol: float) ->
     f = rt.file
     nx = f.A.shape[0]
     dsys = (f.A, f.B, f.C, f.D, f.dt) if nx else (np.zeros((1, 1)), np.zeros((1, rt.ninputs)), np.zeros((rt.noutputs, 1)), f.D, f.dt)
-    worst, bad = 0.0, None
-    for j in range(rt.ninputs):
-        U = np.zeros((n_samples, rt.ninputs))
+    def impulse(U, j):
         U[0, j] = 1.0
-        Y = rt.run(U)
-        _, Yref, _ = scipy.signal.dlsim(dsys, U)
-        k = _nonfinite(Y, Yref)
-        if k is not None and bad is None:
-            bad = (j, k)
-        worst = _worse(worst, _rel(Y, Yref))
+
+    worst, bad = _per_input(rt, n_samples, impulse, lambda U: scipy.signal.dlsim(dsys, U)[1], _rel)
     if bad is not None:
         report.add("impulse", False, _diverged(f"the impulse response from input {bad[0]}", bad[1]))
         return
     report.add("impulse", worst <= 1e-9, f"runtime vs dlsim of the file's state space: worst relative deviation {worst:.2e}")
+
+
+def _per_input(rt, n_samples: int, excite, reference, deviation):
+    """Drive the runtime one input at a time (``excite(U, j)`` fills column j of a zero
+    ``n_samples`` x inputs signal) and compare with ``reference(U)``: (worst ``deviation``,
+    (input, first non-finite sample) of the first input whose response is not finite, or None)."""
+    worst, bad = 0.0, None
+    for j in range(rt.ninputs):
+        U = np.zeros((n_samples, rt.ninputs))
+        excite(U, j)
+        Y, Yref = rt.run(U), reference(U)
+        k = _nonfinite(Y, Yref)
+        if k is not None and bad is None:
+            bad = (j, k)
+        worst = _worse(worst, deviation(Y, Yref))
+    return worst, bad
 
 
 def _continuous_steps(report: VerifyReport, rt, n_samples: int, chirp_tol: float) -> None:
@@ -181,16 +191,11 @@ def _continuous_steps(report: VerifyReport, rt, n_samples: int, chirp_tol: float
     t = np.arange(n_samples) * f.dt
     f0, f1 = f.fs_hz / 1e4, f.fs_hz / 20
     chirp = scipy.signal.chirp(t, f0=f0, t1=t[-1], f1=f1, method="logarithmic")
-    worst, bad = 0.0, None
-    for j in range(rt.ninputs):
-        U = np.zeros((n_samples, rt.ninputs))
+    def sweep(U, j):
         U[:, j] = chirp
-        Y = rt.run(U)
-        Yc = np.atleast_2d(control.forced_response(cont, t, U.T).outputs).T
-        k = _nonfinite(Y, Yc)
-        if k is not None and bad is None:
-            bad = (j, k)
-        worst = _worse(worst, _rms_rel(Y, Yc))
+
+    worst, bad = _per_input(rt, n_samples, sweep,
+                            lambda U: np.atleast_2d(control.forced_response(cont, t, U.T).outputs).T, _rms_rel)
     if bad is not None:
         report.add("chirp", False, _diverged(f"the chirp response from input {bad[0]}", bad[1]))
     else:
