@@ -22,13 +22,17 @@ DECLARATIVE = ROOT / "avis_design" / "rigs" / "declarative"
 FIRST_RIG = ROOT / "docs" / "examples" / "first_rig.toml"
 
 
-def _sensor_rows_equal(a, b):
+def _sensor_rows_equal(a, b, attrs=("Cq", "Cv")):
+    """Same sensors, and each row in ``attrs`` symbolically equal (a None row is a zero row)."""
     ra, rb = {s.name: s for s in a.sensors}, {s.name: s for s in b.sensors}
     assert sorted(ra) == sorted(rb)
     for name in ra:
-        for attr in ("Cq", "Cv"):
-            diff = (getattr(ra[name], attr) - getattr(rb[name], attr)).applyfunc(sp.simplify)
-            assert all(e == 0 for e in diff), (name, attr, getattr(ra[name], attr), getattr(rb[name], attr))
+        for attr in attrs:
+            x, y = getattr(ra[name], attr), getattr(rb[name], attr)
+            if x is None or y is None:
+                assert (x is None or all(e == 0 for e in x)) and (y is None or all(e == 0 for e in y)), (name, attr)
+                continue
+            assert all(sp.simplify(e) == 0 for e in (x - y)), (name, attr, x, y)
 
 
 @pytest.mark.parametrize("rig_id", ["tcn25", "cubic-hexapod", "stage-on-avis"])
@@ -265,14 +269,7 @@ def test_two_bodies_struts_guides_agree(tmp_path):
     assert kane.coordinates == ("base_x", "base_z", "base_ry", "top_x", "top_y", "top_z", "top_rx", "top_ry",
                                 "top_rz", "shuttle_s")
     assert_symbolically_equal(kane, direct)
-    rk, rd = {s.name: s for s in kane.sensors}, {s.name: s for s in direct.sensors}
-    for name in rk:
-        for attr in ("Cq", "Cv", "Ca", "C0q", "C0v"):
-            a, b = getattr(rk[name], attr), getattr(rd[name], attr)
-            if a is None or b is None:
-                assert (a is None or all(e == 0 for e in a)) and (b is None or all(e == 0 for e in b)), (name, attr)
-                continue
-            assert all(sp.simplify(e) == 0 for e in (a - b)), (name, attr, a, b)
+    _sensor_rows_equal(kane, direct, ("Cq", "Cv", "Ca", "C0q", "C0v"))
     num = kane.numeric()
     assert np.all(np.linalg.eigvalsh(num.M) > 0)
     assert np.allclose(num.K, num.K.T) and np.all(np.linalg.eigvalsh(num.K) > -1e-9)
