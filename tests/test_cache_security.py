@@ -27,18 +27,10 @@ from pathlib import Path
 import pytest
 
 from avis_design.mechanics import cache
+from test_model_cache import Counter  # counts derive calls
 
 ROOT = Path(__file__).resolve().parents[1]
 KEY = "ab" * 32
-
-
-class Counter:
-    def __init__(self, fn):
-        self.fn, self.calls = fn, 0
-
-    def __call__(self):
-        self.calls += 1
-        return self.fn()
 
 
 @pytest.fixture

@@ -999,11 +999,11 @@ def sensors_direct(topo: Topology):
             rows[key] = gq
             if any(e != 0 for e in g0):
                 rows["C0q" if key == "Cq" else "C0v"] = g0
-        out.append(_sensor(Sensor, s, rows, L.nf))
+        out.append(_sensor(Sensor, s, rows))
     return tuple(out)
 
 
-def _sensor(Sensor, s: SensorSpec, rows: dict, nf: int):
+def _sensor(Sensor, s: SensorSpec, rows: dict):
     def fix(m):
         return None if m is None else _expand(sp.Matrix(m))
 
@@ -1180,7 +1180,7 @@ def kane_equations(topo: Topology):
         push(refs[topo.support][0], total * topo.gravity * N.z)
 
     kane = me.KanesMethod(N, q_ind=q, u_ind=u, kd_eqs=[qi.diff(t) - ui for qi, ui in zip(q, u)])
-    fr, frstar = kane.kanes_equations(bodies_me, _merge(loads, N))
+    fr, frstar = kane.kanes_equations(bodies_me, loads)
     eqs = fr + frstar
     _check_rest(eqs, topo, [*q, *u, *F, *fq, *fu], [ui.diff(t) for ui in u])
     # linearize_kane's own equilibrium check (subs + simplify) costs seconds; the xreplace check does the same
@@ -1228,7 +1228,7 @@ def kane_equations(topo: Topology):
                 raise TopologyError(f"{topo.name}: sensor '{s.name}' reads the floor acceleration")
         if rows["Cq"] is None:
             rows["Cq"] = sp.zeros(1, 0)
-        sensors.append(_sensor(Sensor, s, rows, len(fq)))
+        sensors.append(_sensor(Sensor, s, rows))
     return lin, tuple(sensors)
 
 
@@ -1267,11 +1267,6 @@ def _point(me, label: str, name: str, p: sp.Matrix, frames, refs, N, floor_rates
     if floor_rates:
         P.set_vel(N, P.vel(N).xreplace(floor_rates))
     return P
-
-
-def _merge(loads, N):
-    """Kane's loads, forces on one point summed (KanesMethod accepts duplicates; fewer terms are faster)."""
-    return loads
 
 
 # --- models ---------------------------------------------------------------------------------------
