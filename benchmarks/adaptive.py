@@ -20,8 +20,9 @@ for the 6-DOF case with margin.
 
 FxLMS (seed 004): ``avis_fxlms_step`` in C with a fixed secondary-path model V (no probe
 noise, plain LMS step; ``avis_fxlms_init_packed``, the bound table also times the plain
-``avis_fxlms_init``) and with on-line identification (``avis_fxlms_init_ident``: probe noise
-from avis_probe_unit, V and a 2-tap tone filter H adapted, NLMS steps: the design's set-up),
+``avis_fxlms_init``) and with on-line identification (``avis_fxlms_init_ident_packed``, the
+bound table also times the plain ``avis_fxlms_init_ident``: probe noise from avis_probe_unit,
+V and a 2-tap tone filter H adapted, NLMS steps: the design's set-up),
 each against the Python runtime ``FxLMSRuntime.step`` in the same mode on the same ring; our
 vectorised ``FxLMS.command`` + ``update`` with on-line V identification against a plain
 per-sample Python loop (:func:`fxlms.reference_step_python`, the same algebra on lists).
@@ -99,7 +100,12 @@ int main(int argc, char **argv)
     for (k = 0; k < 1024; ++k)
         if (fread(U[k], sizeof(double), %(nu)s, stdin) != %(nu)s ||
             fread(E[k], sizeof(double), %(ne)s, stdin) != %(ne)s) return 2;
-#if defined(BENCH_AD_IDENTIFYING) && BENCH_AD_IDENTIFYING
+#if defined(BENCH_AD_IDENTIFYING) && BENCH_AD_IDENTIFYING && defined(AVIS_BENCH_PACKED)
+    static double work_ip[AVIS_FXLMS_IDENT_PACKED_WORK(BENCH)];
+    (void)work; (void)work_id;
+    if (avis_fxlms_init_ident_packed(&s, &cfg, &id, work_ip, (long)(sizeof work_ip / sizeof work_ip[0])) != AVIS_OK)
+        return 3;
+#elif defined(BENCH_AD_IDENTIFYING) && BENCH_AD_IDENTIFYING
     (void)work;
     if (avis_fxlms_init_ident(&s, &cfg, &id, work_id) != AVIS_OK) return 3;
 #elif defined(AVIS_BENCH_PACKED) /* the packed fast path, work sized from the header's macros */
@@ -258,7 +264,8 @@ def c_runtime(header: Path, rounds: int, workdir: Path, U: np.ndarray, E: np.nda
     and ``flags``; C samples/s (NaN without cc).
 
     An FxLMS header of a section that identifies on line (``BENCH_AD_IDENTIFYING``) runs
-    ``avis_fxlms_init_ident`` with the header's ``BENCH_AD_IDENT_CONFIG``."""
+    ``avis_fxlms_init_ident`` with the header's ``BENCH_AD_IDENT_CONFIG`` (with ``PACKED_FLAG``
+    in ``flags``: ``avis_fxlms_init_ident_packed``)."""
     exe = _build(header, workdir, kind, flags)
     if exe is None:
         return float("nan")
@@ -312,8 +319,12 @@ def fxlms_case(cfg, ident: bool):
     return ctrl, section, ring
 
 
-def fxlms_flops(cfg, ident: bool, n_h: int = 2) -> int:
-    """Multiplies and adds per sample of avis_fxlms_step with an error sample (check + commit)."""
+def fxlms_flops(cfg, ident: bool, n_h: int = 2, packed: bool = False) -> int:
+    """Multiplies and adds per sample of avis_fxlms_step with an error sample (check + commit).
+
+    ``packed`` (identifying only): ``avis_fxlms_init_ident_packed`` computes each new V weight
+    once (written into the second model buffer while it is checked), so V counts 3 per weight
+    instead of 3 for the check and 3 for the commit; the rest is the same."""
     R, M, K, Nw, Nv = cfg
     f = 2 * M * R * Nw  # command
     g = 2 * K * M * R * Nv + 4 * K * M * R  # filtered reference + running power
@@ -322,7 +333,7 @@ def fxlms_flops(cfg, ident: bool, n_h: int = 2) -> int:
         return f + g + w
     eps = 2 * K * M * Nv + K  # modelling error
     h = 2 * R * n_h + 2 * K * R * n_h + K + 2 * 3 * K * R * n_h  # H: power, epsv, check + commit
-    v = 2 * 3 * K * M * Nv  # V: c2v * (epsv * xi) + V, check and commit
+    v = (1 if packed else 2) * 3 * K * M * Nv  # V: c2v * (epsv * xi) + V, check and commit (packed: once)
     return f + g + w + eps + h + v
 
 
@@ -342,8 +353,13 @@ def feaf_flops(section: dict) -> int:
     return n
 
 
-def fxlms_bytes(cfg, ident: bool, n_h: int = 2) -> dict:
+def fxlms_bytes(cfg, ident: bool, n_h: int = 2, packed: bool = False) -> dict:
     """Bytes avis_fxlms_step with an error sample must move at least (8 per double; each array once).
+
+    ``packed`` (fixed model): ``avis_fxlms_init_packed`` reads each half of the taps of V once
+    for two consecutive samples, so V counts n_err n_act (1 + (n_v - 1) // 2) per sample (one
+    half and tap 0) instead of n_err n_act n_v (the footprint, the working set the bandwidth is
+    measured on, still holds all of V: the halves alternate).
 
     ``read``: W (n_act n_ref n_w), the u history window (n_ref max(n_w, n_v)), V (n_err n_act
     n_v), the g history (n_err n_act n_ref n_w), u and e; identifying also the probe history
@@ -351,12 +367,15 @@ def fxlms_bytes(cfg, ident: bool, n_h: int = 2) -> dict:
     (n_err n_act n_ref, a ring: no shift), u(k) into its history, the command; identifying also
     V, H and the probe sample.  ``footprint`` = read + command (the working set)."""
     R, M, K, Nw, Nv = cfg
-    read = M * R * Nw + R * max(Nw, Nv) + K * M * Nv + K * M * R * Nw + R + K
+    nv_read = 1 + (Nv - 1) // 2 if packed and not ident else Nv
+    read = M * R * Nw + R * max(Nw, Nv) + K * M * nv_read + K * M * R * Nw + R + K
+    cycle = read + K * M * (Nv - nv_read)  # the arrays touched over two samples: all of V
     written = M * R * Nw + K * M * R + R + M
     if ident:
         read += M * Nv + K * R * n_h
+        cycle += M * Nv + K * R * n_h
         written += K * M * Nv + K * R * n_h + M
-    return {"read": 8 * read, "written": 8 * written, "footprint": 8 * (read + M)}
+    return {"read": 8 * read, "written": 8 * written, "footprint": 8 * (cycle + M)}
 
 
 def feaf_bytes(section: dict) -> dict:
@@ -398,7 +417,7 @@ def bench_fxlms_c(cfg, samples: int, rounds: int, ident: bool = False) -> tuple[
         for k in range(samples):
             rt.step(ring[k % RING, :R], ring[k % RING, R:])
         py = samples / (time.perf_counter() - t0)
-        # fixed V: the packed fast path; an identifying header runs avis_fxlms_init_ident whatever the flag
+        # the packed fast paths: avis_fxlms_init_packed (fixed V) / avis_fxlms_init_ident_packed (identifying)
         c = c_runtime(paths["h"], rounds, tmp, ring[:, :R], ring[:, R:], kind="fxlms", flags=f"-O2 {PACKED_FLAG}")
     return c, py
 
@@ -444,8 +463,19 @@ def bench_python(cfg, n: int, rng) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def bench_bound(rounds: int, flag_sets, callgrind: bool) -> None:
-    """C updates against the arithmetic bound of each flag set, with instruction counts."""
+def limit(t_flop: float, t_bw: float, margin: float = 0.1) -> str:
+    """Which bound of the roofline limits the update: "BW" (bandwidth: the FLOP % cannot exceed
+    t_flop / t_bw), "FLOP", or "~both" when they are within ``margin`` of each other."""
+    if t_bw > (1 + margin) * t_flop:
+        return "BW"
+    if t_flop > (1 + margin) * t_bw:
+        return "FLOP"
+    return "~both"
+
+
+def bench_bound(rounds: int, flag_sets, callgrind: bool, only=()) -> None:
+    """C updates against the arithmetic bound of each flag set, with instruction counts
+    (``only``: the cases whose name contains one of these strings, default all)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("_bench_runtime", Path(__file__).with_name("runtime.py"))
@@ -480,14 +510,18 @@ def bench_bound(rounds: int, flag_sets, callgrind: bool) -> None:
                   "; ".join(f"{n // 1024} KB {b['read']:.3e} / {b['update']:.3e}" for n, b in lv))
         print(f"{'update':26s} {'init':>6s} {'cc flags':>18s} {'FLOP':>6s} {'KB rd':>6s} {'KB wr':>6s} {'KB set':>6s} "
               f"{'read B/s':>9s} {'C s/sample':>11s} {'FLOP s':>9s} {'BW s':>9s} {'roof s':>9s} {'%FLOP':>6s} "
-              f"{'%BW':>6s} {'%roof':>6s} {'% m+a':>6s} {'instr':>7s} {'FLOP/ins':>8s}")
+              f"{'%BW':>6s} {'%roof':>6s} {'% m+a':>6s} {'instr':>7s} {'FLOP/ins':>8s} {'limit':>6s}")
         for name, ctrl, U, E, kind, flops, traffic in cases:
             d = tmp / name.replace(" ", "_")
             d.mkdir()
             paths = export.write(ctrl, d, fs_hz=FS, formats=("json", "h"), basename="bench")
-            # the packed fast path exists for FeAF and for FxLMS with a fixed model
-            inits = ("plain",) if "identifying" in name else ("plain", "packed")
-            for init in inits:
+            if only and not any(o.lower() in name.lower() for o in only):
+                continue
+            for init in ("plain", "packed"):
+                if init == "packed" and "identifying" in name:
+                    flops = fxlms_flops(cfg, True, packed=True)
+                if init == "packed" and "fixed V" in name:
+                    traffic = fxlms_bytes(cfg, False, packed=True)
                 for fl0 in flag_sets:
                     fl = f"{fl0} {PACKED_FLAG}" if init == "packed" else fl0
                     t = 1.0 / c_runtime(paths["h"], rounds, d, U, E, kind=kind, flags=fl)
@@ -500,13 +534,17 @@ def bench_bound(rounds: int, flag_sets, callgrind: bool) -> None:
                     print(f"{name:26s} {init:>6s} {fl0:>18s} {flops:6d} {traffic['read'] / 1024:6.1f} "
                           f"{traffic['written'] / 1024:6.1f} {traffic['footprint'] / 1024:6.1f} {bw['read']:9.2e} "
                           f"{t:11.3e} {t_fl:9.2e} {t_bw:9.2e} {t_roof:9.2e} {100 * t_fl / t:5.1f}% {100 * t_bw / t:5.1f}% "
-                          f"{100 * t_roof / t:5.1f}% {100 * flops / peaks[fl0]['muladd'] / t:5.1f}% {ins_s}", flush=True)
+                          f"{100 * t_roof / t:5.1f}% {100 * flops / peaks[fl0]['muladd'] / t:5.1f}% {ins_s} "
+                          f"{limit(t_fl, t_bw):>6s}", flush=True)
     print("FLOP s = FLOP / SIMD FMA peak of the same flags; BW s = max(KB rd / read bandwidth, KB wr / update "
           "bandwidth), both measured on a buffer of the update's working set (KB set; read B/s printed); roof s = "
           "max(FLOP s, BW s), the roofline bound; %X = X / C time; % m+a = FLOP / mul+add peak / C time "
           "(-std=c99 code has no FMA); instr = instructions per sample (callgrind; AVX2 build for -march=native); "
           "init plain = avis_feaf_init / avis_fxlms_init(_ident), packed = avis_feaf_init_packed / "
-          "avis_fxlms_init_packed")
+          "avis_fxlms_init_packed (fixed V: KB rd counts V half per sample, each half read once for two samples) / "
+          "avis_fxlms_init_ident_packed (identifying: FLOP counts each new V weight once, as it computes it); "
+          "limit = the larger of FLOP s and BW s (BW: bandwidth-bound, %FLOP cannot exceed FLOP s / BW s; "
+          "~both within 10 %)")
 
 
 def main(argv=None) -> None:
@@ -518,10 +556,12 @@ def main(argv=None) -> None:
     ap.add_argument("--flags", default="-O2;-O3 -march=native", help="';'-separated C flag sets of the bound table")
     ap.add_argument("--no-callgrind", action="store_true", help="skip the instruction counts")
     ap.add_argument("--bound-only", action="store_true", help="only the table against the arithmetic bound")
+    ap.add_argument("--only", action="append", default=[],
+                    help="bound table: only the cases whose name contains this (repeatable; e.g. 'identifying')")
     args = ap.parse_args(argv)
     load = lambda: " ".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"load average before: {load()} ({os.cpu_count()} CPUs)")
-    bench_bound(args.rounds, [f.strip() for f in args.flags.split(";") if f.strip()], not args.no_callgrind)
+    bench_bound(args.rounds, [f.strip() for f in args.flags.split(";") if f.strip()], not args.no_callgrind, args.only)
     if args.bound_only:
         print(f"load average after: {load()}")
         return

@@ -532,6 +532,79 @@ def test_c_fxlms_fixed_model_equals_python(tmp_path, leak, path):
     assert rel(Wc[-1], rt.weights["W"].ravel()) <= 1e-12
 
 
+# FX_DRIVER with a flag per sample (1: with e, 0: without): stdin n, then flag, u, e per sample
+FX_FLAG_DRIVER = FX_DRIVER.replace(
+    "        if (fread(u, sizeof(double), FX_TEST_AD_N_REF, stdin) != FX_TEST_AD_N_REF) return 5;",
+    "        double flag;\n"
+    "        if (fread(&flag, sizeof flag, 1, stdin) != 1) return 5;\n"
+    "        if (fread(u, sizeof(double), FX_TEST_AD_N_REF, stdin) != FX_TEST_AD_N_REF) return 5;").replace(
+    "avis_fxlms_step(&s, u, e, f);", "avis_fxlms_step(&s, u, flag != 0.0 ? e : NULL, f);")
+
+
+@needs_cc
+@pytest.mark.parametrize("n_v, every_build", [(13, False), pytest.param(12, True, marks=pytest.mark.slow),
+                                              pytest.param(1, True, marks=pytest.mark.slow)])
+def test_c_fxlms_fixed_model_packed_with_gaps_in_every_build(tmp_path, n_v, every_build):
+    """The packed fixed-model path computes g in two halves of the taps, each for two samples:
+    samples without e (no g, the pending half dropped) scattered through the record, n_v even,
+    odd and 1: C == Python runtime (1e-12), the plain path likewise, and the packed path gives the
+    same bits in every build (2, 4, 8 lanes, no vectors, native; tests/c_builds.py; the default
+    run: the ISA build and the plain-C99 one)."""
+    from c_builds import BUILDS, build_all
+
+    assert FX_FLAG_DRIVER.count("flag") >= 3
+    rng = np.random.default_rng(8)
+    plant = _fx_plant(rng)
+    fx = fxlms.FxLMS(1, 2, 2, n_w=6, n_v=n_v, mu_w=0.002, mu_v=0.0, aux_std=0.0, seed=1, normalized=False)
+    fx.V[...] = 0.3 * rng.standard_normal(fx.V.shape)
+    section = {**fx.state_dict(), "kind": "fxlms", "fs_hz": plant.fs, "reference_names": ["u_ref"],
+               "error_names": ["e1", "e2"], "error_units": ["m/s^2", "m/s^2"], "actuator_names": ["F1", "F2"]}
+    ctrl = Controller(control.ss([], [], [], np.zeros((2, 1)), 1 / plant.fs), "fxlms", "test",
+                      (Signal("u_ref", "m/s^2"),), (Signal("F1", "N"), Signal("F2", "N")), {}, adaptation=section)
+    paths = export.write(ctrl, tmp_path, fs_hz=plant.fs, formats=("json", "h"), basename="fx_test")
+    n = 1500
+    ref = np.sin(2 * np.pi * 50 * np.arange(n) / plant.fs)[:, None] + 0.1 * rng.standard_normal((n, 1))
+    E = rng.standard_normal((n, 2))
+    flags = (rng.random(n) > 0.25).astype(float)
+    header = tmp_path / "fx_test_copy.h"
+    shutil.copy(paths["h"], header)
+    source = FX_FLAG_DRIVER.replace('#include "fx_test.h"', f'#include "{header}"')
+    (tmp_path / "packed").mkdir()
+    (tmp_path / "plain").mkdir()
+    saved = dict(BUILDS)
+    if not every_build:
+        for key in set(BUILDS) - {"isa", "novec"}:
+            del BUILDS[key]
+    try:
+        packed = build_all(tmp_path / "packed", "#define PACKED 1\n" + source, adaptive=True, libs=["-lm"])
+        plain = build_all(tmp_path / "plain", source, adaptive=True, libs=["-lm"])
+    finally:
+        BUILDS.clear()
+        BUILDS.update(saved)
+    data = np.int64(n).tobytes() + np.ascontiguousarray(np.hstack([flags[:, None], ref, E]), dtype="<f8").tobytes()
+
+    def run(exe):
+        out = subprocess.run([str(exe)], input=data, capture_output=True, timeout=60)
+        assert out.returncode == 0, out.returncode
+        vals = np.frombuffer(out.stdout, dtype="<f8")
+        assert int(vals[-1]) == -1
+        return vals[:-1].reshape(n, 2 + fx.W.size)
+
+    outs = {key: run(exe) for key, exe in packed.items()}
+    rt = runtime.load(paths["json"])
+    F, W = np.zeros((n, 2)), np.zeros((n, fx.W.size))
+    for k in range(n):
+        F[k] = rt.step(ref[k], E[k] if flags[k] else None)
+        W[k] = rt.weights["W"].ravel()
+    body = outs["novec"]
+    for key, b in outs.items():
+        assert b.tobytes() == body.tobytes(), key
+    assert rel(body[:, :2], F) <= 1e-12 and rel(body[:, 2:], W) <= 1e-12
+    assert rel(W[-1], W[0]) > 1e-3  # it adapted
+    pl = run(plain["isa"])
+    assert rel(pl[:, :2], F) <= 1e-12 and rel(pl[:, 2:], W) <= 1e-12
+
+
 def test_export_at_another_rate_omits_the_section_and_says_so(setup, nlms, tmp_path):
     ctrl = feaf.converged_controller(setup, setup.W0, setup.wa0)
     ctrl = Controller(ctrl.sys, ctrl.kind, ctrl.rig, ctrl.inputs, ctrl.outputs, {},
@@ -720,6 +793,118 @@ def test_c_fxlms_identifying_divergence_stops_like_python(tmp_path):
         assert np.array_equal(c_[-1], c_[499]) and np.isfinite(c_).all()  # frozen after the stop
         assert rel(c_[:500], p_[:500]) <= 1e-10
     assert np.isfinite(Fc).all() and rel(Fc, F) <= 1e-10
+
+
+# the same driver on the packed identifying path (work from the header's macros, too small refused)
+FX_ID_PACKED_DRIVER = FX_ID_DRIVER.replace(
+    "static double work[FX_ID_AD_IDENT_WORK];", "static double work[AVIS_FXLMS_IDENT_PACKED_WORK(FX_ID)];").replace(
+    "if (avis_fxlms_init_ident(&s, &cfg, &id, work) != AVIS_OK) return 3;",
+    "if ((long)(sizeof work / sizeof work[0]) != avis_fxlms_ident_packed_work_size(&cfg, &id)) return 7;\n"
+    "    if (avis_fxlms_init_ident_packed(&s, &cfg, &id, work, avis_fxlms_ident_packed_work_size(&cfg, &id) - 1)\n"
+    "        != AVIS_EINVAL) return 8;\n"
+    "    if (avis_fxlms_init_ident_packed(&s, &cfg, &id, work, (long)(sizeof work / sizeof work[0])) != AVIS_OK)\n"
+    "        return 3;").replace(
+    "fwrite(s.V, sizeof(double), NV_, stdout);",
+    "avis_fxlms_model(&s, vm);\n        fwrite(vm, sizeof(double), NV_, stdout);").replace(
+    "double flag,", "double vm[NV_], flag,")
+
+
+def _fx_id_packed_exe(d, extra=(), name="driver_packed"):
+    """The packed identifying driver, built next to the plain one of :func:`_fx_id_case`."""
+    assert FX_ID_PACKED_DRIVER.count("avis_fxlms_init_ident_packed") == 2 and "avis_fxlms_model" in FX_ID_PACKED_DRIVER
+    (d / f"{name}.c").write_text(FX_ID_PACKED_DRIVER)
+    proc = subprocess.run([CC, *CFLAGS, *extra, "-o", name, f"{name}.c", "-lm"], cwd=d, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return d / name
+
+
+@needs_cc
+@pytest.mark.parametrize("case", [
+    pytest.param(dict(n_h=2, n=1500), marks=pytest.mark.slow),  # the default set-up: also the divergence test's
+    dict(n_h=3, normalized=False, remove_aux=False, leak=1e-4, n=1500),
+    dict(n_act=6, n_err=6, n_w=8, n_v=32, n_h=2, n=1500),
+    dict(n_h=2, n_v=20, n=1500),
+], ids=["2x2-nh2", "2x2-plain-lms-raw-error-leak", "6x6-nh2", "2x2-nv20"])
+def test_c_fxlms_identifying_packed_equals_plain(tmp_path, case):
+    """avis_fxlms_init_ident_packed: the same bits as avis_fxlms_init_ident when n_v is a multiple
+    of 16 (rings, one pass over V, double-buffered model: the same operations), else within the
+    agreement tolerances of the plain path against Python (1e-12 over the first 100 samples, <= 3x
+    Python's 1-ulp sensitivity over the record); the same probe draws, no update without e."""
+    path, exe, fx, ref, res = _fx_id_case(tmp_path, **case)
+    exe_p = _fx_id_packed_exe(exe.parent)
+    n = ref.shape[0]
+    flags = np.ones(n)
+    flags[-50:] = 0.0
+    sizes = [fx.n_act, fx.W.size, fx.V.size, fx.H.size + 1]
+    plain, packed = _run_fx_c(exe, ref, res.e, flags, sizes), _run_fx_c(exe_p, ref, res.e, flags, sizes)
+    assert packed[4] == plain[4] == -1 and packed[5] == plain[5]  # no divergence, the same probe position
+    if fx.n_v % 16 == 0:
+        for a, b in zip(packed[:4], plain[:4]):
+            assert a.tobytes() == b.tobytes()
+    else:
+        F, W, V, H, _ = _run_fx_py(path, ref, res.e, flags)
+        F1, W1, V1, _, _ = _run_fx_py(path, ref, res.e, flags, perturb=1e-16)
+        for c_, p_, p1 in zip(packed[:3], (F, W, V), (F1, W1, V1)):
+            assert rel(c_[:100], p_[:100]) <= 1e-12
+            dev, ulp = rel(c_, p_), rel(p1, p_)
+            assert dev <= max(3 * ulp, 1e-12) and dev <= 1e-10, (dev, ulp)
+        assert rel(packed[3][:100], H[:100]) <= 1e-12
+        assert rel(packed[2][-1], plain[2][-1]) > 0.0  # the order of eps differs: not the same bits here
+    Vc = packed[2]
+    assert rel(Vc[-51], Vc[0]) > 1e-4 and np.array_equal(Vc[-1], Vc[-51])  # V adapted; frozen without e
+    if fx.n_v % 16 == 0:
+        # samples without e scattered through the record (the pending V step applied without a
+        # pass), and the exact V check forced on every sample (limit 0): still the plain path's bits
+        exe_x = _fx_id_packed_exe(exe.parent, ["-DAVIS_FXLMS_VBOUND_LIMIT=0.0"], name="driver_exact")
+        flags = (np.random.default_rng(1).random(n) > 0.2).astype(float)
+        runs = [_run_fx_c(x, ref, res.e, flags, sizes) for x in (exe, exe_p, exe_x)]
+        assert runs[0][4] == -1
+        for run in runs[1:]:
+            assert run[4:] == runs[0][4:]
+            for a, b in zip(run[:4], runs[0][:4]):
+                assert a.tobytes() == b.tobytes()
+
+
+@needs_cc
+def test_c_fxlms_identifying_packed_divergence_stops_like_plain(tmp_path):
+    """A non-finite error sample on the packed identifying path: that update (W, V, H) discarded --
+    the checked new model never becomes the one in use -- and adaptation stops, as on the plain path."""
+    path, exe, fx, ref, res = _fx_id_case(tmp_path, n=800)
+    exe_p = _fx_id_packed_exe(exe.parent)
+    E = res.e.copy()
+    E[500, 1] = np.inf
+    flags = np.ones(len(ref))
+    sizes = [fx.n_act, fx.W.size, fx.V.size, fx.H.size + 1]
+    plain, packed = _run_fx_c(exe, ref, E, flags, sizes), _run_fx_c(exe_p, ref, E, flags, sizes)
+    assert packed[4] == plain[4] == 500
+    for a, b in zip(packed[:4], plain[:4]):  # n_v = 16: the same bits, before and after the stop
+        assert a.tobytes() == b.tobytes()
+    for c_ in packed[1:4]:
+        assert np.array_equal(c_[500], c_[499]) and np.array_equal(c_[-1], c_[499]) and np.isfinite(c_).all()
+
+
+@needs_cc
+@pytest.mark.slow
+def test_c_fxlms_identifying_packed_same_bits_in_every_build(tmp_path):
+    """The packed identifying path gives the same bits in every build (2, 4, 8 lanes, no vectors,
+    -O3 -march=native; tests/c_builds.py), with trailing terms (n_v = 20) and samples without e."""
+    from c_builds import build_all
+
+    path, exe, fx, ref, res = _fx_id_case(tmp_path, n_act=6, n_err=6, n_w=8, n_v=20, n_h=2, n=800)
+    source = FX_ID_PACKED_DRIVER.replace('#include "fx_id.h"', f'#include "{exe.parent / "fx_id.h"}"')
+    (tmp_path / "builds").mkdir()
+    exes = build_all(tmp_path / "builds", source, adaptive=True, libs=["-lm"])
+    n = ref.shape[0]
+    flags = np.ones(n)
+    flags[::7] = 0.0
+    sizes = [fx.n_act, fx.W.size, fx.V.size, fx.H.size + 1]
+    outs = {key: _run_fx_c(e, ref, res.e, flags, sizes) for key, e in exes.items()}
+    base = outs["novec"]
+    assert base[4] == -1 and rel(base[2][-1], base[2][0]) > 1e-4
+    for key, out in outs.items():
+        assert out[4:] == base[4:], key
+        for a, b in zip(out[:4], base[:4]):
+            assert a.tobytes() == b.tobytes(), key
 
 
 def test_fxlms_ident_header_refuses_bad_sections():

@@ -1,5 +1,6 @@
 """Tests of the summation kernels of avis_adaptive.h (``avis__dot``, ``avis__dot2``,
-``avis__axpy_finite``, ``avis__axpy``).
+``avis__axpy_finite``, ``avis__axpy``, the packed ``avis__pmv`` / ``avis__pmv2`` and the model
+passes ``avis__vpass`` / ``avis__vpass_upd`` / ``avis__vpass2`` of the FxLMS packed paths).
 
 The kernels fix the order of the long sums (16 partial sums, fixed combination), so every
 build -- SIMD vectors of 2, 4 or 8 lanes, the plain-C99 fallback, the native ISA -- must give
@@ -298,3 +299,111 @@ def test_bandwidth_kernel_runs_and_rejects_a_bad_size(tmp_path):
     assert small["read"] > 0.7 * big["read"]
     with pytest.raises(ValueError, match="nbytes"):
         rb.measured_bandwidth(exe, 0)
+
+
+# ---- the kernels of the FxLMS packed paths: avis__pmv2 (fixed V: two samples per pass over V)
+# and avis__vpass / avis__vpass_upd (identifying: eps and g in one pass, the pending V step) ----
+# stdin: n, m, then A (n x m), v, w (m each), a (m), x (m + 1), y (m), se (16), te, c, e;
+# stdout: pmv2 z, y (n each); vpass g, se (16), te; the reference avis__dot_acc / avis__dot of the
+# same; vpass_upd g, the new a (m), se, te; the reference avis__axpy + avis__dot_acc / avis__dot;
+# then for upd = 0, 1: avis__vpass2 on the rows a and w (g, g2, both rows, se, se2) and the same
+# by avis__vpass(_upd) row by row
+PASS_DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "avis_adaptive.h"
+static int rd(double *p, long n) { return fread(p, sizeof(double), (size_t)n, stdin) == (size_t)n; }
+static void wr(const double *p, long n) { fwrite(p, sizeof(double), (size_t)n, stdout); }
+int main(void)
+{
+    double hdr[2], *A, *v, *w, *M, *z, *yz, *a, *a2, *x, *y, se0[17], se[17], sc[2], g;
+    long n, m, rows;
+    int upd;
+    if (!rd(hdr, 2)) return 2;
+    n = (long)hdr[0]; m = (long)hdr[1];
+    rows = AVIS_PMV_PAD_(n);
+    A = malloc((n * m + 1) * sizeof *A); v = malloc((m + 1) * sizeof *v); w = malloc((m + 1) * sizeof *w);
+    M = calloc((size_t)(AVIS_PMV_ROWS(n) * m + 1), sizeof *M);
+    z = malloc((AVIS_PMV_ROWS(n) + 1) * sizeof *z); yz = malloc((AVIS_PMV_ROWS(n) + 1) * sizeof *yz);
+    a = malloc((m + 1) * sizeof *a); a2 = malloc((m + 1) * sizeof *a2); x = malloc((m + 2) * sizeof *x);
+    y = malloc((m + 1) * sizeof *y);
+    if (!A || !v || !w || !M || !z || !yz || !a || !a2 || !x || !y) return 3;
+    if (!rd(A, n * m) || !rd(v, m) || !rd(w, m) || !rd(a, m) || !rd(x, m + 1) || !rd(y, m) || !rd(se0, 17) ||
+        !rd(sc, 2)) return 4;
+    avis__pack(M, rows, 0, 0, A, n, m, m);
+    avis__pmv2(M, rows, m, v, w, z, yz);
+    wr(z, n); wr(yz, n);
+    memcpy(se, se0, sizeof se);
+    g = avis__vpass(se, se + 16, a, x, y, (int)m);
+    wr(&g, 1); wr(se, 17);
+    memcpy(se, se0, sizeof se);
+    avis__dot_acc(se, se + 16, a, x, (int)m);
+    g = avis__dot(a, y, (int)m);
+    wr(&g, 1); wr(se, 17);
+    memcpy(a2, a, (size_t)m * sizeof *a);
+    memcpy(se, se0, sizeof se);
+    g = avis__vpass_upd(a2, sc[0], sc[1], x + 1, se, se + 16, x, y, (int)m);
+    wr(&g, 1); wr(a2, m); wr(se, 17);
+    memcpy(a2, a, (size_t)m * sizeof *a);
+    memcpy(se, se0, sizeof se);
+    avis__axpy(a2, sc[0], sc[1], x + 1, (int)m);
+    avis__dot_acc(se, se + 16, a2, x, (int)m);
+    g = avis__dot(a2, y, (int)m);
+    wr(&g, 1); wr(a2, m); wr(se, 17);
+    for (upd = 0; upd < 2; ++upd) { /* avis__vpass2 on rows a and w, then each row on its own */
+        double g2[2], se2[17], *b2 = malloc((m + 1) * sizeof *b2);
+        if (!b2) return 3;
+        memcpy(a2, a, (size_t)m * sizeof *a); memcpy(b2, w, (size_t)m * sizeof *w);
+        memcpy(se, se0, sizeof se); memcpy(se2, se0, sizeof se2);
+        avis__vpass2(a2, b2, upd, sc[0], sc[1], -sc[1], x + 1, se, se + 16, se2, se2 + 16, x, y, (int)m, g2,
+                     g2 + 1);
+        wr(g2, 2); wr(a2, m); wr(b2, m); wr(se, 17); wr(se2, 17);
+        memcpy(a2, a, (size_t)m * sizeof *a); memcpy(b2, w, (size_t)m * sizeof *w);
+        memcpy(se, se0, sizeof se); memcpy(se2, se0, sizeof se2);
+        g2[0] = upd ? avis__vpass_upd(a2, sc[0], sc[1], x + 1, se, se + 16, x, y, (int)m)
+                    : avis__vpass(se, se + 16, a2, x, y, (int)m);
+        g2[1] = upd ? avis__vpass_upd(b2, sc[0], -sc[1], x + 1, se2, se2 + 16, x, y, (int)m)
+                    : avis__vpass(se2, se2 + 16, b2, x, y, (int)m);
+        wr(g2, 2); wr(a2, m); wr(b2, m); wr(se, 17); wr(se2, 17);
+        free(b2);
+    }
+    return 0;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def pass_drivers(tmp_path_factory):
+    return build_all(tmp_path_factory.mktemp("adpass"), PASS_DRIVER, adaptive=True, libs=["-lm"])
+
+
+def _pass(exe, n, m, seed):
+    rng = np.random.default_rng(seed)
+    A, v, w = rng.standard_normal((n, m)), rng.standard_normal(m), rng.standard_normal(m)
+    a, x, y = rng.standard_normal(m), rng.standard_normal(m + 1), rng.standard_normal(m)
+    se0 = rng.standard_normal(17)  # partial sums carried in from an earlier row, and the tail sum
+    payload = np.concatenate([[n, m], A.ravel(), v, w, a, x, y, se0, [0.3, -1.7]]).astype("<f8").tobytes()
+    proc = subprocess.run([str(exe)], input=payload, capture_output=True, timeout=30)
+    assert proc.returncode == 0, proc.returncode
+    out = np.frombuffer(proc.stdout, dtype="<f8")
+    k2 = 2 + 2 * m + 34
+    cuts = np.cumsum([n, n, 18, 18, 1 + m + 17, 1 + m + 17, k2, k2, k2])
+    z, yz, vp, vp_ref, up, up_ref, p0, p0_ref, p1, p1_ref = np.split(out, cuts)
+    return (A, v, w), z, yz, vp, vp_ref, up, up_ref, p0, p0_ref, p1, p1_ref
+
+
+@pytest.mark.parametrize("n, m", [(1, 1), (7, 12), (36, 64), (36, 63), (45, 17), (130, 9)])
+def test_packed_two_sample_matvec_and_model_pass_same_bits_in_every_build(pass_drivers, n, m):
+    """avis__pmv2 = two serial row sums (z = A v, y = A w, as avis__pmv), avis__vpass /
+    avis__vpass_upd = avis__dot_acc + avis__dot (after avis__axpy for the pending step) and
+    avis__vpass2 = avis__vpass(_upd) on each of its two rows: the same bits as those references, in every build (2, 4, 8 lanes, no vectors, native), for lengths
+    with and without trailing terms (m mod 16)."""
+    outs = {key: _pass(exe, n, m, 7 * n + m) for key, exe in pass_drivers.items()}
+    (A, v, w), *ref = outs["novec"]
+    assert _bits(ref[0]) == _bits(_serial_rows(A, v)) and _bits(ref[1]) == _bits(_serial_rows(A, w))
+    assert _bits(ref[2]) == _bits(ref[3]) and _bits(ref[4]) == _bits(ref[5])
+    assert _bits(ref[6]) == _bits(ref[7]) and _bits(ref[8]) == _bits(ref[9])  # avis__vpass2 = two rows alone
+    for key, (_, *got) in outs.items():
+        for a_, b_ in zip(got, ref):
+            assert _bits(a_) == _bits(b_), key

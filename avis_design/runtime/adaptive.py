@@ -36,9 +36,9 @@ FxLMS (:class:`FxLMSRuntime`): wraps :meth:`avis_design.adaptive.fxlms.FxLMS.fro
 ``aux_std > 0``, the secondary-path model V (and the tone filter H, ``n_h`` taps) is identified
 on line from the probe noise of :mod:`avis_design.adaptive.probe_noise`, which continues from
 the file's ``probe_state`` (files without it: from ``seed``) -- the sequence ``avis_fxlms_step``
-(``avis_fxlms_init_ident``) of ``avis_adaptive.h`` draws too.  ``step(u)`` without an error
-sample is the frozen FIR (no probe noise, the generator does not advance, no update), so
-replaying the file without sensors gives the exported filter exactly.
+(``avis_fxlms_init_ident`` or ``avis_fxlms_init_ident_packed``) of ``avis_adaptive.h`` draws
+too.  ``step(u)`` without an error sample is the frozen FIR (no probe noise, the generator does
+not advance, no update), so replaying the file without sensors gives the exported filter exactly.
 Divergence: non-finite error or weights (W, V or H): the sample's update is undone (all three).
 """
 

@@ -35,16 +35,22 @@
  *     each sample: avis_feaf_step(&s, u, e_or_NULL, y);
  * or, with the smaller buffer of the header's STAGE_FEAF_AD_WORK (avis_feaf_work_size),
  * avis_feaf_init(&s, &cfg, work): the same update, the filters row by row on the tables.
- * FxLMS likewise: avis_fxlms_init_packed with AVIS_FXLMS_PACKED_WORK(P) (fixed model), or
- * avis_fxlms_init / avis_fxlms_init_ident with <P>_AD_WORK / <P>_AD_IDENT_WORK.
+ * FxLMS likewise: avis_fxlms_init_packed with AVIS_FXLMS_PACKED_WORK(P) (fixed model),
+ * avis_fxlms_init_ident_packed with AVIS_FXLMS_IDENT_PACKED_WORK(P) (on-line identification;
+ * read the model with avis_fxlms_model), or avis_fxlms_init / avis_fxlms_init_ident with
+ * <P>_AD_WORK / <P>_AD_IDENT_WORK.
  *
  * Summation order (fixed by this code, not by the compiler or the ISA):
  *   - plain inits (avis_feaf_init, avis_fxlms_init, avis_fxlms_init_ident): dot products in
  *     the 16 partial sums of avis__dot;
- *   - packed inits: every filter row (basis and error filters, V u of FxLMS, W psi of a FeAF
- *     loop) a single accumulator from 0 over its columns in order (avis__pmv, the order of
- *     avis_ss_step); the FeAF deviation norm per output over the basis in order, then over
- *     the outputs in order; everything else as the plain path.
+ *   - packed inits: every filter row (basis and error filters, W psi of a FeAF loop) a single
+ *     accumulator from 0 over its columns in order (avis__pmv, the order of avis_ss_step); the
+ *     FeAF deviation norm per output over the basis in order, then over the outputs in order;
+ *     V u of the fixed-model FxLMS per row (P0 + V_0 u(k)) + P1, P0 and P1 such serial sums
+ *     over the taps [1, h) and [h, n_v) (avis_fxlms__filtered_ref); the identifying FxLMS
+ *     (avis_fxlms_init_ident_packed) the plain path's 16 partial sums, those of the modelling
+ *     error carried over the actuators (the plain order exactly when n_v is a multiple of 16);
+ *     everything else as the plain path.
  *   Both are within n 2^-53 sum |a_j b_j| of the exact sums and agree with the Python runtime
  *   (numpy's order) to rounding.  Reproducibility: built as ISO C (-std=c99 / -std=c11, where
  *   gcc defaults to -ffp-contract=off) or with an explicit -ffp-contract=off, each path gives
@@ -66,7 +72,7 @@
 #include "avis_runtime.h"
 
 #define AVIS_ADAPTIVE_VERSION_MAJOR 1
-#define AVIS_ADAPTIVE_VERSION_MINOR 3
+#define AVIS_ADAPTIVE_VERSION_MINOR 4
 #define AVIS_DIVERGED 1
 #define AVIS_FEAF_MAX_LOOPS 8
 
@@ -173,6 +179,165 @@ static inline double avis__dot(const double *AVIS_RESTRICT_ a, const double *AVI
     return avis__dot_sum(s, t);
 }
 
+/* One pass over a row a of the model (n terms) for two dot products sharing it: the operations
+ * of avis__dot_acc(se, te, a, x, n) (partial sums carried in se, te) and of avis__dot(a, y, n)
+ * (returned), the same bits as those calls.  avis__vpass_upd first applies a pending step to
+ * every value just before it is read: a[j] = a[j] + c * (e * xp[j]) (the values of avis__axpy).
+ * The 16-blocks run as at most 4 vectors of each sum at a time (with 2 lanes two sweeps over the
+ * halves of every block), the partial sums of the returned product combined in registers in
+ * avis__dot_sum's order when no trailing terms remain, the trailing terms by avis__dot_acc. */
+#if AVIS_SOSBANK_SIMD
+/* UPD(o): nothing, or the pending step of the values at a + o (avis__vpass_upd) */
+#define AVIS_VPASS_NOUPD_(o)
+#define AVIS_VPASS_UPD_(o) AVIS_VLD_(t, xp + (o)); v += c * (e * t); AVIS_VST_(a + (o), v);
+#define AVIS_VPASS_Q_(q, eq, gq, UPD)                                                             \
+    {                                                                                             \
+        const int o_ = b + (q) * W;                                                               \
+        AVIS_VLD_(v, a + o_);                                                                     \
+        UPD(o_)                                                                                   \
+        AVIS_VLD_(t, x + o_); eq += v * t;                                                        \
+        AVIS_VLD_(t, y + o_); gq += v * t;                                                        \
+    }
+#if AVIS_SOSBANK_LANES == 8 /* s_l + s_(l+8) in one vector */
+#define AVIS_VPASS_RED_                                                                           \
+    if (n % 16 == 0) {                                                                            \
+        const avis_vd_t_ p = g0 + g1;                                                             \
+        return (((p[0] + p[4]) + (p[2] + p[6])) + ((p[1] + p[5]) + (p[3] + p[7]))) + 0.0;          \
+    }
+#elif AVIS_SOSBANK_LANES == 4 /* p_0..3 = s_0..3 + s_8..11, p_4..7 = s_4..7 + s_12..15, then p_l + p_(l+4) */
+#define AVIS_VPASS_RED_                                                                           \
+    if (n % 16 == 0) {                                                                            \
+        const avis_vd_t_ q = (g0 + g2) + (g1 + g3);                                               \
+        return ((q[0] + q[2]) + (q[1] + q[3])) + 0.0;                                             \
+    }
+#else
+#define AVIS_VPASS_RED_
+#endif
+#define AVIS_VPASS_SIMD_(UPD)                                                                     \
+    if (n >= 16) {                                                                                \
+        const int W = AVIS_DOT_W_, NV = 16 / AVIS_DOT_W_ > 4 ? 4 : 16 / AVIS_DOT_W_;              \
+        int h, b;                                                                                 \
+        for (h = 0; h < 16; h += NV * W) {                                                        \
+            avis_vd_t_ e0, e1, e2, e3, g0 = {0}, g1 = {0}, g2 = {0}, g3 = {0}, v, t;              \
+            AVIS_VLD_(e0, se + h); AVIS_VLD_(e1, se + h + W);                                     \
+            if (NV > 2) { AVIS_VLD_(e2, se + h + 2 * W); AVIS_VLD_(e3, se + h + 3 * W); }         \
+            for (b = h; b + 16 - h <= n; b += 16) {                                               \
+                AVIS_VPASS_Q_(0, e0, g0, UPD)                                                     \
+                AVIS_VPASS_Q_(1, e1, g1, UPD)                                                     \
+                if (NV > 2) {                                                                     \
+                    AVIS_VPASS_Q_(2, e2, g2, UPD)                                                 \
+                    AVIS_VPASS_Q_(3, e3, g3, UPD)                                                 \
+                }                                                                                 \
+            }                                                                                     \
+            AVIS_VST_(se + h, e0); AVIS_VST_(se + h + W, e1);                                     \
+            if (NV > 2) { AVIS_VST_(se + h + 2 * W, e2); AVIS_VST_(se + h + 3 * W, e3); }         \
+            AVIS_VPASS_RED_                                                                       \
+            AVIS_VST_(sg + h, g0); AVIS_VST_(sg + h + W, g1);                                     \
+            if (NV > 2) { AVIS_VST_(sg + h + 2 * W, g2); AVIS_VST_(sg + h + 3 * W, g3); }         \
+        }                                                                                         \
+        j = n - n % 16;                                                                           \
+    }
+#else
+#define AVIS_VPASS_SIMD_(UPD)
+#endif
+
+static inline double avis__vpass(double *AVIS_RESTRICT_ se, double *te, const double *AVIS_RESTRICT_ a,
+                                 const double *AVIS_RESTRICT_ x, const double *AVIS_RESTRICT_ y, int n)
+{
+    double sg[16], tg = 0.0; /* written by the vector path (n >= 16), else zeroed here */
+    int j = 0, l;
+    AVIS_VPASS_SIMD_(AVIS_VPASS_NOUPD_)
+    if (j == 0)
+        for (l = 0; l < 16; ++l) sg[l] = 0.0;
+    avis__dot_acc(se, te, a + j, x + j, n - j);
+    avis__dot_acc(sg, &tg, a + j, y + j, n - j);
+    return avis__dot_sum(sg, tg);
+}
+
+static inline double avis__vpass_upd(double *AVIS_RESTRICT_ a, double c, double e, const double *AVIS_RESTRICT_ xp,
+                                     double *AVIS_RESTRICT_ se, double *te, const double *AVIS_RESTRICT_ x,
+                                     const double *AVIS_RESTRICT_ y, int n)
+{
+    double sg[16], tg = 0.0; /* written by the vector path (n >= 16), else zeroed here */
+    int j = 0, l;
+    AVIS_VPASS_SIMD_(AVIS_VPASS_UPD_)
+    if (j == 0)
+        for (l = 0; l < 16; ++l) sg[l] = 0.0;
+    for (l = j; l < n; ++l) a[l] += c * (e * xp[l]);
+    avis__dot_acc(se, te, a + j, x + j, n - j);
+    avis__dot_acc(sg, &tg, a + j, y + j, n - j);
+    return avis__dot_sum(sg, tg);
+}
+
+/* The same for two rows a, a2 of the model sharing x, xp and y (the rows of errors i and i + 1
+ * for one actuator, read once for both): the operations of avis__vpass (upd = 0) or
+ * avis__vpass_upd (upd = 1: pending steps c (e xp) on a and c (e2 xp) on a2) on each row with
+ * its own partial sums (se, te and se2, te2), the same bits; g of the rows into *g1, *g2.
+ * Sweeps of 2 vectors of each of the four sums over the 16-blocks. */
+#if AVIS_SOSBANK_SIMD
+#define AVIS_VPASS2_Q_(q, eq, fq, gq, hq)                                                         \
+    {                                                                                             \
+        const int o_ = b + (q) * W;                                                               \
+        AVIS_VLD_(v, a + o_); AVIS_VLD_(v2, a2 + o_);                                             \
+        if (upd) {                                                                                \
+            AVIS_VLD_(t, xp + o_);                                                                \
+            v += c * (e * t); v2 += c * (e2 * t);                                                 \
+            AVIS_VST_(a + o_, v); AVIS_VST_(a2 + o_, v2);                                         \
+        }                                                                                         \
+        AVIS_VLD_(t, x + o_); eq += v * t; fq += v2 * t;                                          \
+        AVIS_VLD_(t, y + o_); gq += v * t; hq += v2 * t;                                          \
+    }
+#endif
+static inline void avis__vpass2(double *AVIS_RESTRICT_ a, double *AVIS_RESTRICT_ a2, int upd, double c, double e,
+                                double e2, const double *AVIS_RESTRICT_ xp, double *AVIS_RESTRICT_ se, double *te,
+                                double *AVIS_RESTRICT_ se2, double *te2, const double *AVIS_RESTRICT_ x,
+                                const double *AVIS_RESTRICT_ y, int n, double *g1, double *g2)
+{
+    double sg[16], sg2[16], tg = 0.0, tg2 = 0.0;
+    int j = 0, l;
+#if AVIS_SOSBANK_SIMD
+    if (n >= 16) {
+        const int W = AVIS_DOT_W_;
+        int h, b;
+        for (h = 0; h < 16; h += 2 * W) {
+            avis_vd_t_ e0, e1, f0, f1, g0 = {0}, g1v = {0}, k0 = {0}, k1 = {0}, v, v2, t;
+            AVIS_VLD_(e0, se + h); AVIS_VLD_(e1, se + h + W);
+            AVIS_VLD_(f0, se2 + h); AVIS_VLD_(f1, se2 + h + W);
+            for (b = h; b + 16 - h <= n; b += 16) {
+                AVIS_VPASS2_Q_(0, e0, f0, g0, k0)
+                AVIS_VPASS2_Q_(1, e1, f1, g1v, k1)
+            }
+            AVIS_VST_(se + h, e0); AVIS_VST_(se + h + W, e1);
+            AVIS_VST_(se2 + h, f0); AVIS_VST_(se2 + h + W, f1);
+#if AVIS_SOSBANK_LANES == 8
+            if (n % 16 == 0) {
+                const avis_vd_t_ p = g0 + g1v, p2 = k0 + k1;
+                *g1 = (((p[0] + p[4]) + (p[2] + p[6])) + ((p[1] + p[5]) + (p[3] + p[7]))) + 0.0;
+                *g2 = (((p2[0] + p2[4]) + (p2[2] + p2[6])) + ((p2[1] + p2[5]) + (p2[3] + p2[7]))) + 0.0;
+                return;
+            }
+#endif
+            AVIS_VST_(sg + h, g0); AVIS_VST_(sg + h + W, g1v);
+            AVIS_VST_(sg2 + h, k0); AVIS_VST_(sg2 + h + W, k1);
+        }
+        j = n - n % 16;
+    }
+#endif
+    if (j == 0)
+        for (l = 0; l < 16; ++l) sg[l] = sg2[l] = 0.0;
+    if (upd)
+        for (l = j; l < n; ++l) {
+            a[l] += c * (e * xp[l]);
+            a2[l] += c * (e2 * xp[l]);
+        }
+    avis__dot_acc(se, te, a + j, x + j, n - j);
+    avis__dot_acc(sg, &tg, a + j, y + j, n - j);
+    avis__dot_acc(se2, te2, a2 + j, x + j, n - j);
+    avis__dot_acc(sg2, &tg2, a2 + j, y + j, n - j);
+    *g1 = avis__dot_sum(sg, tg);
+    *g2 = avis__dot_sum(sg2, tg2);
+}
+
 /* a . b + c . d in one set of partial sums: the terms of c . d are laid out from block 0
  * again (as a dot product of their own) into the same s_0..s_15 and t, one combination */
 static inline double avis__dot2(const double *AVIS_RESTRICT_ a, const double *AVIS_RESTRICT_ b, int n,
@@ -210,6 +375,20 @@ static inline int avis__axpy_finite(const double *AVIS_RESTRICT_ v, double c, do
         t += z - z;
     }
     return t == 0.0;
+}
+
+/* max_j |v[j] + c * (e * x[j])| (j < n; the values avis__axpy would write, none written), or NaN
+ * if one of them is not finite (the rare exact check of avis_fxlms_init_ident_packed: scalar) */
+static inline double avis__axpy_absmax(const double *v, double c, double e, const double *x, int n)
+{
+    double t = 0.0, mx = 0.0;
+    int j;
+    for (j = 0; j < n; ++j) {
+        const double z = v[j] + c * (e * x[j]);
+        t += z - z;
+        if (fabs(z) > mx) mx = fabs(z);
+    }
+    return t == 0.0 ? mx : t; /* t: 0, or NaN */
 }
 
 /* v[j] += c * (e * x[j]), j < n (independent terms) */
@@ -329,6 +508,74 @@ static inline void avis__pmv(const double *AVIS_RESTRICT_ M, long rows, long nco
     for (j = 0; j < ncol; ++j) {
         const double vj = v[j], *col = M + j * rows;
         for (i = 0; i < rows; ++i) z[i] += col[i] * vj;
+    }
+#endif
+}
+
+#if AVIS_SOSBANK_SIMD
+/* NV (1..8) vector accumulators of each of two products over rows r .. r + NV W - 1 */
+#define AVIS_PMV2_V_(q) { AVIS_VLD_(m, col + (q) * W); a##q += m * va; b##q += m * vb; }
+#define AVIS_PMV2_S_(q) { AVIS_VST_(z + r + (q) * W, a##q); AVIS_VST_(y + r + (q) * W, b##q); }
+#define AVIS_PMV2_CHUNK_(NV)                                                                      \
+    {                                                                                             \
+        avis_vd_t_ a0 = {0}, a1 = {0}, a2 = {0}, a3 = {0}, a4 = {0}, a5 = {0}, a6 = {0}, a7 = {0}; \
+        avis_vd_t_ b0 = {0}, b1 = {0}, b2 = {0}, b3 = {0}, b4 = {0}, b5 = {0}, b6 = {0}, b7 = {0}, m; \
+        const double *AVIS_RESTRICT_ col = M + r;                                                 \
+        for (j = 0; j < ncol; ++j, col += rows) {                                                 \
+            const double va = v[j], vb = w[j];                                                    \
+            AVIS_PMV2_V_(0)                                                                       \
+            if (NV > 1) AVIS_PMV2_V_(1)                                                           \
+            if (NV > 2) AVIS_PMV2_V_(2)                                                           \
+            if (NV > 3) AVIS_PMV2_V_(3)                                                           \
+            if (NV > 4) AVIS_PMV2_V_(4)                                                           \
+            if (NV > 5) AVIS_PMV2_V_(5)                                                           \
+            if (NV > 6) AVIS_PMV2_V_(6)                                                           \
+            if (NV > 7) AVIS_PMV2_V_(7)                                                           \
+        }                                                                                         \
+        AVIS_PMV2_S_(0)                                                                           \
+        if (NV > 1) AVIS_PMV2_S_(1)                                                               \
+        if (NV > 2) AVIS_PMV2_S_(2)                                                               \
+        if (NV > 3) AVIS_PMV2_S_(3)                                                               \
+        if (NV > 4) AVIS_PMV2_S_(4)                                                               \
+        if (NV > 5) AVIS_PMV2_S_(5)                                                               \
+        if (NV > 6) AVIS_PMV2_S_(6)                                                               \
+        if (NV > 7) AVIS_PMV2_S_(7)                                                               \
+        r += (NV) * W;                                                                            \
+    }
+#endif
+
+/* z = M v and y = M w in one pass over M (packed as for avis__pmv): each row of each product
+ * the serial sum of avis__pmv (the same bits as two avis__pmv calls) */
+static inline void avis__pmv2(const double *AVIS_RESTRICT_ M, long rows, long ncol, const double *AVIS_RESTRICT_ v,
+                              const double *AVIS_RESTRICT_ w, double *AVIS_RESTRICT_ z, double *AVIS_RESTRICT_ y)
+{
+    long j;
+#if AVIS_SOSBANK_SIMD
+    /* 2 NV accumulators: up to 8 vectors per product with the 32 registers of AVX-512, else 4 */
+    const long W = AVIS_DOT_W_, nv = rows / AVIS_DOT_W_, cmax = AVIS_DOT_W_ == 8 ? 8 : 4;
+    const long nchunk = (nv + cmax - 1) / cmax;
+    long r = 0, q;
+    for (q = 0; q < nchunk; ++q) {
+        switch (nv / nchunk + (q < nv % nchunk)) {
+        case 8: AVIS_PMV2_CHUNK_(8) break;
+        case 7: AVIS_PMV2_CHUNK_(7) break;
+        case 6: AVIS_PMV2_CHUNK_(6) break;
+        case 5: AVIS_PMV2_CHUNK_(5) break;
+        case 4: AVIS_PMV2_CHUNK_(4) break;
+        case 3: AVIS_PMV2_CHUNK_(3) break;
+        case 2: AVIS_PMV2_CHUNK_(2) break;
+        default: AVIS_PMV2_CHUNK_(1) break;
+        }
+    }
+#else
+    long i;
+    for (i = 0; i < rows; ++i) z[i] = y[i] = 0.0;
+    for (j = 0; j < ncol; ++j) {
+        const double vj = v[j], wj = w[j], *col = M + j * rows;
+        for (i = 0; i < rows; ++i) {
+            z[i] += col[i] * vj;
+            y[i] += col[i] * wj;
+        }
     }
 #endif
 }
@@ -712,26 +959,56 @@ static inline int avis_feaf__step_rows(avis_feaf_t *s, const double *u, const do
 
 #if AVIS_SOSBANK_SIMD
 typedef long long avis_vi_t_ __attribute__((vector_size(AVIS_SOSBANK_LANES * sizeof(long long))));
+/* ss += v[0], v[1], ..., v[nl - 1] in this order (nl <= lanes), from the register */
+#if AVIS_SOSBANK_LANES == 8
+#define AVIS_HSUM_ORDERED_(ss, v, nl)                                                             \
+    {                                                                                             \
+        ss += v[0];                                                                               \
+        if (nl > 1) ss += v[1];                                                                   \
+        if (nl > 2) ss += v[2];                                                                   \
+        if (nl > 3) ss += v[3];                                                                   \
+        if (nl > 4) ss += v[4];                                                                   \
+        if (nl > 5) ss += v[5];                                                                   \
+        if (nl > 6) ss += v[6];                                                                   \
+        if (nl > 7) ss += v[7];                                                                   \
+    }
+#elif AVIS_SOSBANK_LANES == 4
+#define AVIS_HSUM_ORDERED_(ss, v, nl)                                                             \
+    {                                                                                             \
+        ss += v[0];                                                                               \
+        if (nl > 1) ss += v[1];                                                                   \
+        if (nl > 2) ss += v[2];                                                                   \
+        if (nl > 3) ss += v[3];                                                                   \
+    }
+#else
+#define AVIS_HSUM_ORDERED_(ss, v, nl)                                                             \
+    {                                                                                             \
+        ss += v[0];                                                                               \
+        if (nl > 1) ss += v[1];                                                                   \
+    }
+#endif
 #endif
 
-/* Prospective NLMS weights of one packed loop (R padded outputs, nb basis functions):
+/* Prospective NLMS weights of one packed loop (R padded outputs, no of them used, nb basis
+ * functions):
  *   WnT[i, j] = MK[i, j] ? WT[i, j] - ev[j] * (gv[j] * pf[i]) : WT[i, j]
  * (the operations of avis_feaf__step_rows, exactly); returns sum_j (sum_i (WnT - W0T)^2) with
- * each output's sum over i in order, then the outputs in order (padding rows add 0), and adds
- * WnT - WnT (0, or NaN for a non-finite weight) of every weight to *bad. */
+ * each output's sum over i in order, then the outputs in order (padding rows, all 0, left out:
+ * adding +0 to the non-negative sum changes nothing), and adds WnT - WnT (0, or NaN for a
+ * non-finite weight) of every weight to *bad. */
 static inline double avis_feaf__prospect(const double *AVIS_RESTRICT_ WT, const double *AVIS_RESTRICT_ W0T,
-                                         double *AVIS_RESTRICT_ WnT, const double *AVIS_RESTRICT_ MK, long R, int nb,
-                                         const double *AVIS_RESTRICT_ pf, const double *AVIS_RESTRICT_ ev,
+                                         double *AVIS_RESTRICT_ WnT, const double *AVIS_RESTRICT_ MK, long R, int no,
+                                         int nb, const double *AVIS_RESTRICT_ pf, const double *AVIS_RESTRICT_ ev,
                                          const double *AVIS_RESTRICT_ gv, double *bad)
 {
     double ss = 0.0, b = 0.0;
     long i, j;
 #if AVIS_SOSBANK_SIMD
     const long W = AVIS_DOT_W_;
-    double t[AVIS_DOT_W_];
-    int l;
+    avis_vd_t_ bd = {0};
     for (j = 0; j < R; j += W) {
-        avis_vd_t_ ej, gj, acc = {0}, bd = {0}, zero = {0}, w, w0, mk, wn, d;
+        const long nl = no - j < W ? no - j : W;
+        avis_vd_t_ ej, gj, acc = {0}, zero = {0}, w, w0, mk, wn, d;
         AVIS_VLD_(ej, ev + j);
         AVIS_VLD_(gj, gv + j);
         for (i = 0; i < nb; ++i) {
@@ -746,12 +1023,11 @@ static inline double avis_feaf__prospect(const double *AVIS_RESTRICT_ WT, const 
             d = wn - w0;
             acc += d * d;
         }
-        AVIS_VST_(t, acc);
-        for (l = 0; l < W; ++l) ss += t[l];
-        AVIS_VST_(t, bd);
-        for (l = 0; l < W; ++l) b += t[l];
+        AVIS_HSUM_ORDERED_(ss, acc, nl)
     }
+    AVIS_HSUM_ORDERED_(b, bd, W) /* 0, or NaN */
 #else
+    (void)no; /* every row (the padding rows add 0) */
     for (j = 0; j < R; ++j) {
         double acc = 0.0;
         for (i = 0; i < nb; ++i) {
@@ -800,9 +1076,10 @@ static inline void avis_feaf__outputs(const double *AVIS_RESTRICT_ WT, long R, i
 
 /* gains of a loop with a partial mask: gv[j] = n_j ? mu / (n_j + pw_j) : 0, pw_j the sum over the
  * adapted i of pf_i^2 in order (a term of a weight not adapted adds +0.0 to the non-negative
- * sum: the same value as skipping it), n_j = nn[j] the number of adapted weights of row j */
-static inline void avis_feaf__gains(const double *AVIS_RESTRICT_ MK, const double *AVIS_RESTRICT_ nn, long R, int nb,
-                                    const double *AVIS_RESTRICT_ pf, double mu, double *AVIS_RESTRICT_ gv)
+ * sum: the same value as skipping it), n_j = nn[j] the number of adapted weights of row j; the
+ * divisions for the no used rows only (a padding row has no adapted weight: its pw_j is 0) */
+static inline void avis_feaf__gains(const double *AVIS_RESTRICT_ MK, const double *AVIS_RESTRICT_ nn, long R, int no,
+                                    int nb, const double *AVIS_RESTRICT_ pf, double mu, double *AVIS_RESTRICT_ gv)
 {
     long i, j;
 #if AVIS_SOSBANK_SIMD
@@ -823,7 +1100,7 @@ static inline void avis_feaf__gains(const double *AVIS_RESTRICT_ MK, const doubl
         for (j = 0; j < R; ++j) gv[j] += MK[i * R + j] != 0.0 ? t : 0.0;
     }
 #endif
-    for (j = 0; j < R; ++j) gv[j] = nn[j] != 0.0 ? mu / (nn[j] + gv[j]) : 0.0;
+    for (j = 0; j < no; ++j) gv[j] = nn[j] != 0.0 ? mu / (nn[j] + gv[j]) : 0.0; /* padding rows keep 0 */
 }
 
 /* the step of avis_feaf_init_packed: filters and loops packed (avis__pmv, avis_feaf__prospect);
@@ -840,13 +1117,13 @@ static inline int avis_feaf__step_packed(avis_feaf_t *s, const double *u, const 
     int finite = 1;
     const double *psi = avis__pss_step(&s->pb, u), *eps_raw = e ? avis__pss_step(&s->pe, e) : NULL;
     for (i = 0; i < c->ny; ++i) y[i] = 0.0;
+    for (i = 0; i < s->nbt; ++i) s->psi_s[i] = psi[c->loop_basis[i]] / c->loop_scale[i]; /* every loop */
     for (g = 0, ob = 0, oo = 0, pm = 0, pv = 0; g < c->nloops; ++g) {
         const int no = c->loop_nout[g], nb = c->loop_nbasis[g];
         const long R = s->lrows[g];
         const double *hb = c->loop_hb + 3 * g, *ha = c->loop_ha + 3 * g;
         const double *WT = s->WT + pm, *pf = s->pf + ob;
         double *yv = s->yv + pv, *mev = s->mev + pv, *ev = s->ev + pv, *gv = s->gv + pv;
-        for (i = 0; i < nb; ++i) s->psi_s[ob + i] = psi[c->loop_basis[ob + i]] / c->loop_scale[ob + i];
         avis_feaf__outputs(WT, R, nb, s->psi_s + ob, pf, yv, e && c->modified && k ? mev : NULL);
         for (j = 0; j < no; ++j) {
             const double yg = yv[j];
@@ -869,9 +1146,9 @@ static inline int avis_feaf__step_packed(avis_feaf_t *s, const double *u, const 
                 for (i = 0; i < nb; ++i) pw += pf[i] * pf[i];
                 for (j = 0; j < no; ++j) gv[j] = c->loop_mu[g] / ((double)nb + pw);
             } else {
-                avis_feaf__gains(s->MK + pm, s->nn + pv, R, nb, pf, c->loop_mu[g], gv);
+                avis_feaf__gains(s->MK + pm, s->nn + pv, R, no, nb, pf, c->loop_mu[g], gv);
             }
-            dev += sqrt(avis_feaf__prospect(WT, s->W0T + pm, s->WnT + pm, s->MK + pm, R, nb, pf, ev, gv, &bad));
+            dev += sqrt(avis_feaf__prospect(WT, s->W0T + pm, s->WnT + pm, s->MK + pm, R, no, nb, pf, ev, gv, &bad));
         }
         ob += nb; oo += no; pm += R * nb; pv += R;
     }
@@ -1016,7 +1293,15 @@ typedef struct {
                                * uh[r * ul + upos], g_imr(k) at gh[((i M + m) R + r) gl + gpos]; plain
                                * layout: ul = nh, gl = n_w, positions 0, histories shifted each sample) */
     long vrows;               /* packed: rows of VT (n_err n_act padded) */
-    double *VT, *gz;          /* packed: V column-major (column j: V[i, m, j] over (i, m)); g of each reference */
+    double *VT, *gz;          /* packed: V column-major (column j: V[i, m, j] over (i, m)); g of each reference
+                               * (identifying packed: VT NULL, gz the n_err n_act n_ref new g of the sample) */
+    int gpend, ghalf;         /* packed fixed V: 1 if gp holds the half ghalf (0, 1) of g for the next sample */
+    double *gp, *gq;          /* packed fixed V: that half and the next one (R vrows each, swapped) */
+    long xl, xpos;            /* probe history row length and window start (xi_m(k) at xh[m xl + xpos]) */
+    int vpend;                /* identifying packed: 1 if the V update of the last sample is pending: */
+    double vc, *vpe;          /* V[i, m, j] += vc (vpe[i] xi_m(k - j)), applied in the next sample's pass
+                               * (avis_fxlms_model gives the model with it) */
+    double vbound;            /* identifying packed: an upper bound of max |V| (see avis_fxlms_init_ident_packed) */
 } avis_fxlms_t;
 
 static inline long avis_fxlms_work_size(const avis_fxlms_config_t *c)
@@ -1034,11 +1319,12 @@ static inline long avis_fxlms_ident_work_size(const avis_fxlms_config_t *c, cons
 /* Doubles of work for avis_fxlms_init_packed: W, the u and g histories as rings of twice their
  * length (the window moves back one place per sample and is copied back to the end once per
  * length + 1 samples: no shift of the whole history each sample), V packed column-major
- * (AVIS_PMV_ROWS(n_err n_act) x n_v), g of every reference, 8 of slack for the alignment.
+ * (AVIS_PMV_ROWS(n_err n_act) x n_v), g of every reference and two half sums of it (the pending
+ * and the next, see avis_fxlms__filtered_ref), 8 of slack for the alignment.
  * For a generated header <P>.h:  static double work[AVIS_FXLMS_PACKED_WORK(P)]; */
 #define AVIS_FXLMS_PACKED_SIZE(R, M, K, Nw, Nv)                                                   \
     ((long)(M) * (R) * (Nw) + 2L * (R) * ((Nw) > (Nv) ? (Nw) : (Nv)) + 2L * (K) * (M) * (R) * (Nw) + \
-     AVIS_PMV_ROWS((long)(K) * (M)) * ((long)(Nv) + (R)) + 8L)
+     AVIS_PMV_ROWS((long)(K) * (M)) * ((long)(Nv) + 3L * (R)) + 8L)
 #define AVIS_FXLMS_PACKED_WORK(P)                                                                 \
     AVIS_FXLMS_PACKED_SIZE(P##_AD_N_REF, P##_AD_N_ACT, P##_AD_N_ERR, P##_AD_N_W, P##_AD_N_V)
 
@@ -1057,9 +1343,15 @@ static inline void avis_fxlms_reset(avis_fxlms_t *s)
     for (i = 0; i < ng; ++i) s->gh[i] = 0.0;
     s->upos = s->packed ? s->ul - s->nh : 0;
     s->gpos = s->packed ? s->gl - c->n_w : 0;
+    s->xpos = s->packed ? s->xl - (c->n_v + 1L) : 0;
+    s->vpend = s->gpend = s->ghalf = 0;
+    s->vc = s->vbound = 0.0;
     if (s->Vw) {
-        for (i = 0; i < (long)c->n_err * c->n_act * c->n_v; ++i) s->Vw[i] = c->V[i];
-        for (i = 0; i < (long)c->n_act * c->n_v; ++i) s->xh[i] = 0.0;
+        for (i = 0; i < (long)c->n_err * c->n_act * c->n_v; ++i) {
+            s->Vw[i] = c->V[i];
+            if (fabs(c->V[i]) > s->vbound) s->vbound = fabs(c->V[i]);
+        }
+        for (i = 0; i < (long)c->n_act * s->xl; ++i) s->xh[i] = 0.0;
         for (i = 0; i < (long)c->n_err * c->n_ref * s->id.n_h; ++i) s->H[i] = s->id.H0[i];
     }
     s->g_power = 0.0;
@@ -1091,7 +1383,8 @@ static inline int avis_fxlms_init_ident(avis_fxlms_t *s, const avis_fxlms_config
     s->packed = 0;
     s->ul = s->nh;
     s->gl = c->n_w;
-    s->VT = s->gz = NULL;
+    s->xl = c->n_v;
+    s->VT = s->gz = s->vpe = s->gp = s->gq = NULL;
     s->vrows = 0;
     s->W = work;
     s->uh = s->W + (long)c->n_act * c->n_ref * c->n_w;
@@ -1122,16 +1415,18 @@ static inline int avis_fxlms_init(avis_fxlms_t *s, const avis_fxlms_config_t *c,
 
 /* The fast path for a fixed model V (as avis_fxlms_init): work of nwork >=
  * avis_fxlms_packed_work_size(c) doubles (AVIS_FXLMS_PACKED_WORK(P)); the filtered reference
- * g = V u runs as avis__pmv on V packed column-major (serial sums over the taps, in order),
- * the histories are rings (see AVIS_FXLMS_PACKED_SIZE); W stays W[m][r][j] at s->W.  The
- * command and the W update do the operations of the plain path in its order. */
+ * g = V u runs on V packed column-major, in two halves of the taps each read once for two
+ * consecutive samples (avis_fxlms__filtered_ref: serial sums over the taps of each half, then
+ * (half 0 + tap 0) + half 1), the histories are rings (see AVIS_FXLMS_PACKED_SIZE); W stays
+ * W[m][r][j] at s->W.  The command and the W update do the operations of the plain path in its
+ * order. */
 static inline int avis_fxlms_init_packed(avis_fxlms_t *s, const avis_fxlms_config_t *c, double *work, long nwork)
 {
     double *p;
     uintptr_t mis;
     long KM;
-    if (avis_fxlms_init_ident(s, c, NULL, work) != AVIS_OK || nwork < avis_fxlms_packed_work_size(c))
-        return AVIS_EINVAL;
+    if (!c || nwork < avis_fxlms_packed_work_size(c) || avis_fxlms_init_ident(s, c, NULL, work) != AVIS_OK)
+        return AVIS_EINVAL; /* the size first: init_ident writes into work */
     KM = (long)c->n_err * c->n_act;
     s->packed = 1;
     s->ul = 2L * s->nh;
@@ -1144,10 +1439,103 @@ static inline int avis_fxlms_init_packed(avis_fxlms_t *s, const avis_fxlms_confi
     s->vrows = AVIS_PMV_PAD_(KM);
     s->VT = p;
     s->gz = p + s->vrows * c->n_v;
+    s->gp = s->gz + s->vrows * c->n_ref;
+    s->gq = s->gp + s->vrows * c->n_ref;
     memset(s->VT, 0, (size_t)(s->vrows * c->n_v) * sizeof(double));
     avis__pack(s->VT, s->vrows, 0, 0, c->V, KM, c->n_v, c->n_v);
     avis_fxlms_reset(s);
     return AVIS_OK;
+}
+
+/* Doubles of work for avis_fxlms_init_ident_packed: W, the u and g histories as rings of twice
+ * their length (see AVIS_FXLMS_PACKED_SIZE), the probe history as rings of 2 (n_v + 1), V, H,
+ * the per-sample scratch (xi, eps, epsv, the pending V step, the n_err n_act n_ref new g) and 8 of
+ * slack for the alignment.  For a generated header <P>.h of an identifying section:
+ *     static double work[AVIS_FXLMS_IDENT_PACKED_WORK(P)]; */
+#define AVIS_FXLMS_IDENT_PACKED_SIZE(R, M, K, Nw, Nv, Nh)                                         \
+    ((long)(M) * (R) * (Nw) + 2L * (R) * ((Nw) > (Nv) ? (Nw) : (Nv)) + 2L * (K) * (M) * (R) * (Nw) + \
+     (long)(K) * (M) * (Nv) + 2L * (M) * ((Nv) + 1L) + (long)(K) * (R) * (Nh) + (M) + 3L * (K) +     \
+     (long)(K) * (M) * (R) + 8L)
+#define AVIS_FXLMS_IDENT_PACKED_WORK(P)                                                           \
+    AVIS_FXLMS_IDENT_PACKED_SIZE(P##_AD_N_REF, P##_AD_N_ACT, P##_AD_N_ERR, P##_AD_N_W, P##_AD_N_V, P##_AD_N_H)
+
+/* the pending V step is taken as exactly finite without the exact check while the bound of
+ * max |V| after it stays below this (see avis_fxlms_init_ident_packed) */
+#ifndef AVIS_FXLMS_VBOUND_LIMIT
+#define AVIS_FXLMS_VBOUND_LIMIT 0x1p1020
+#endif
+
+static inline long avis_fxlms_ident_packed_work_size(const avis_fxlms_config_t *c, const avis_fxlms_ident_config_t *id)
+{
+    return AVIS_FXLMS_IDENT_PACKED_SIZE(c->n_ref, c->n_act, c->n_err, c->n_w, c->n_v, id ? id->n_h : 0);
+}
+
+/* The fast path of on-line identification (as avis_fxlms_init_ident; id = NULL: as
+ * avis_fxlms_init_packed): work of nwork >= avis_fxlms_ident_packed_work_size(c, id) doubles
+ * (AVIS_FXLMS_IDENT_PACKED_WORK(P)).  The u, g and probe histories are rings (no shift per
+ * sample); V stays V[i][m][j] row-major at s->V (as W and H), and each sample makes one pass
+ * over it: the V step of the previous sample, V += c2v (epsv_i xi_m(k - 1 - j)), is applied
+ * value by value just before the value is read for this sample's modelling error eps and
+ * filtered reference g (avis__vpass2: two errors at a time, avis__vpass_upd).  The V step of
+ * sample k is decided at sample k, as on the plain path: the update of k (W, H and V) is
+ * committed only if every new weight is finite.  For V this is known without computing the new values while
+ *     bound' = (vbound + c2v (max_i |epsv_i| * 3.5 aux_std)) (1 + 2^-40) < AVIS_FXLMS_VBOUND_LIMIT
+ * (2^1020; |xi| < 3.5 aux_std by construction of avis_probe_unit, vbound >= max |V| from the
+ * reset on): then every |V + c2v (epsv_i xi)| stays below the limit, and vbound = bound'; else
+ * the exact check runs (avis__axpy_absmax, the new values computed and not written) and vbound
+ * becomes their exact max.  The pending step is applied at the next step (or by avis_fxlms_step
+ * without e, before its probe sample); avis_fxlms_model returns the model with it.
+ * Every operation is the plain path's (avis__dot's 16-lane sums, the same H, V and W updates)
+ * except eps_i: its partial sums run over (m, j) as one dot product per actuator m, carried
+ * from one m to the next -- the plain path's order exactly when n_v is a multiple of 16 (then
+ * both give the same bits), else its last n_v mod 16 terms of every m go to the trailing blocks
+ * (within the same rounding bound).  EINVAL also for a too small nwork. */
+static inline int avis_fxlms_init_ident_packed(avis_fxlms_t *s, const avis_fxlms_config_t *c,
+                                               const avis_fxlms_ident_config_t *id, double *work, long nwork)
+{
+    double *p;
+    uintptr_t mis;
+    long KMR, KMV;
+    if (!id) return avis_fxlms_init_packed(s, c, work, nwork);
+    if (!c || nwork < avis_fxlms_ident_packed_work_size(c, id) || avis_fxlms_init_ident(s, c, id, work) != AVIS_OK)
+        return AVIS_EINVAL; /* the size first: init_ident writes into work */
+    KMR = (long)c->n_err * c->n_act * c->n_ref;
+    KMV = (long)c->n_err * c->n_act * c->n_v;
+    s->packed = 1;
+    s->ul = 2L * s->nh;
+    s->gl = 2L * c->n_w;
+    s->xl = 2L * (c->n_v + 1L);
+    s->uh = s->W + (long)c->n_act * c->n_ref * c->n_w;
+    s->gh = s->uh + (long)c->n_ref * s->ul;
+    p = s->gh + KMR * s->gl;
+    mis = (uintptr_t)p % 64u;
+    if (mis % sizeof(double) == 0 && mis) p += (64u - mis) / sizeof(double);
+    s->Vw = p; p += KMV;
+    s->xh = p; p += (long)c->n_act * s->xl;
+    s->H = p; p += (long)c->n_err * c->n_ref * id->n_h;
+    s->xi = p; p += c->n_act;
+    s->eps = p; p += c->n_err;
+    s->epsv = p; p += c->n_err;
+    s->vpe = p; p += c->n_err;
+    s->gz = p;
+    s->V = s->Vw;
+    avis_fxlms_reset(s);
+    return AVIS_OK;
+}
+
+/* The model in use, V[i][m][j] (n_err x n_act x n_v, row-major) into out: s->V, with the pending
+ * step of avis_fxlms_init_ident_packed applied (the model the plain path holds after the same
+ * samples; equal to s->V on the other paths). */
+static inline void avis_fxlms_model(const avis_fxlms_t *s, double *out)
+{
+    const avis_fxlms_config_t *c = &s->c;
+    const long Nv = c->n_v;
+    long i, m, j;
+    for (i = 0; i < c->n_err; ++i)
+        for (m = 0; m < c->n_act; ++m) {
+            const double *v = s->V + (i * c->n_act + m) * Nv, *x = s->vpend ? s->xh + m * s->xl + s->xpos : NULL;
+            for (j = 0; j < Nv; ++j) out[(i * c->n_act + m) * Nv + j] = x ? v[j] + s->vc * (s->vpe[i] * x[j]) : v[j];
+        }
 }
 
 /* W update of FxLMS: pass 0 returns 0 if a new weight would not be finite, pass 1 writes them.
@@ -1229,11 +1617,46 @@ static inline void avis_fxlms__ring_back(double *h, long n, long L, long w, long
     *pos -= 1;
 }
 
+/* g = V u(k - j) of every reference into gz (packed fixed V).  The taps split into column 0,
+ * H0 = [1, h) and H1 = [h, n_v) (h = 1 + (n_v - 1) / 2), each row
+ *     g = (P0 + V[., 0] u(k)) + P1,   P0, P1 = the serial sums (avis__pmv) over H0, H1;
+ * a sample computes one half for itself and the same half for the next sample (u(k + 1 - j) is
+ * known for j >= 1) in one pass (avis__pmv2), the next sample the other half likewise: half of V
+ * is read per sample, each value used twice.  After a sample without e (no pending half) both
+ * halves are computed for the sample (and H0 for the next). */
+static inline void avis_fxlms__filtered_ref(avis_fxlms_t *s)
+{
+    const int R = s->c.n_ref, Nv = s->c.n_v;
+    const long rows = s->vrows, h = 1 + (Nv - 1) / 2, ul = s->ul;
+    const long lo[2] = {1, h}, hi[2] = {h, Nv};
+    const double *V = s->VT;
+    long r, q;
+    for (r = 0; r < R; ++r) {
+        const double *uw = s->uh + r * ul + s->upos, uk = uw[0];
+        double *g = s->gz + r * rows, *p = s->gp + r * rows, *n = s->gq + r * rows;
+        int a = s->gpend ? 1 - s->ghalf : 0; /* the half computed now for this sample and the next */
+        /* P_a(k) into g, P_a(k + 1) into n */
+        avis__pmv2(V + lo[a] * rows, rows, hi[a] - lo[a], uw + lo[a], uw + lo[a] - 1, g, n);
+        if (!s->gpend) avis__pmv(V + lo[1] * rows, rows, hi[1] - lo[1], uw + lo[1], p); /* P_1(k) */
+        for (q = 0; q < rows; ++q) { /* p holds the other half for this sample */
+            const double p0 = a == 0 ? g[q] : p[q], p1 = a == 0 ? p[q] : g[q];
+            g[q] = (p0 + V[q] * uk) + p1;
+        }
+    }
+    { /* the half computed now is the pending one of the next sample */
+        double *t = s->gp;
+        s->gp = s->gq;
+        s->gq = t;
+    }
+    s->ghalf = s->gpend ? 1 - s->ghalf : 0;
+    s->gpend = 1;
+}
+
 /* the step of avis_fxlms_init_packed (fixed V: no probe, no identification) */
 static inline int avis_fxlms__step_packed(avis_fxlms_t *s, const double *u, const double *e, double *f)
 {
     const avis_fxlms_config_t *c = &s->c;
-    const int R = c->n_ref, M = c->n_act, K = c->n_err, Nw = c->n_w, Nv = c->n_v;
+    const int R = c->n_ref, M = c->n_act, K = c->n_err, Nw = c->n_w;
     const long ul = s->ul, gl = s->gl;
     int i, m, r, finite = 1;
     avis_fxlms__ring_back(s->uh, R, ul, s->nh, &s->upos); /* push u(k) */
@@ -1244,12 +1667,15 @@ static inline int avis_fxlms__step_packed(avis_fxlms_t *s, const double *u, cons
         f[m] = acc;
     }
     s->k += 1;
-    if (!e) return AVIS_OK;
+    if (!e) {
+        s->gpend = 0; /* the pending half of g belongs to this sample: dropped */
+        return AVIS_OK;
+    }
     { /* filtered reference g = V u(k - j) (packed, per reference), the power of its history */
         double add = 0.0, drop = 0.0;
         const long KM = (long)K * M;
         long q;
-        for (r = 0; r < R; ++r) avis__pmv(s->VT, s->vrows, Nv, s->uh + r * ul + s->upos, s->gz + r * s->vrows);
+        avis_fxlms__filtered_ref(s);
         for (q = 0; q < KM * R; ++q) { /* the oldest value leaves the window: (i, m, r) in order */
             const double h = s->gh[q * gl + s->gpos + Nw - 1];
             drop += h * h;
@@ -1276,6 +1702,156 @@ static inline int avis_fxlms__step_packed(avis_fxlms_t *s, const double *u, cons
         s->diverged_at = s->k - 1;
         return AVIS_DIVERGED;
     }
+    return AVIS_OK;
+}
+
+/* the step of avis_fxlms_init_ident_packed: the operations of avis_fxlms__step_plain on the
+ * rings, the pending V step, eps and g in one pass over V */
+static inline int avis_fxlms__step_ident_packed(avis_fxlms_t *s, const double *u, const double *e, double *f)
+{
+    const avis_fxlms_config_t *c = &s->c;
+    const int R = c->n_ref, M = c->n_act, K = c->n_err, Nw = c->n_w, Nv = c->n_v, Nh = s->id.n_h;
+    const long ul = s->ul, gl = s->gl, xl = s->xl, MV = (long)M * Nv;
+    const double aux = s->id.aux_std;
+    const double *eps = e, *epsv, *uw, *xw;
+    double *V = s->Vw;
+    int i, m, r, j, ident, check, finite = 1, pend = s->vpend;
+    double c2h = 0.0, c2v = 2.0 * s->step_v, c2w = 0.0;
+    if (pend && !e) { /* no pass over V in this sample: the pending step now, on the probe window of its sample */
+        for (i = 0; i < K; ++i)
+            for (m = 0; m < M; ++m)
+                avis__axpy(V + i * MV + (long)m * Nv, s->vc, s->vpe[i], s->xh + m * xl + s->xpos, Nv);
+        s->vpend = pend = 0;
+    }
+    avis_fxlms__ring_back(s->uh, R, ul, s->nh, &s->upos); /* push u(k) */
+    for (r = 0; r < R; ++r) s->uh[r * ul + s->upos] = u[r];
+    uw = s->uh + s->upos; /* u_r(k - j) at uw[r ul + j] */
+    for (m = 0; m < M; ++m) {
+        double acc = 0.0;
+        for (r = 0; r < R; ++r) acc += avis__dot(s->W + ((long)m * R + r) * Nw, uw + r * ul, Nw);
+        f[m] = acc;
+    }
+    avis_fxlms__ring_back(s->xh, M, xl, Nv + 1L, &s->xpos); /* the probe xi(k) (generator order) */
+    xw = s->xh + s->xpos; /* xi_m(k - j) at xw[m xl + j], j <= n_v */
+    for (m = 0; m < M; ++m) {
+        const double xi = (e && aux > 0.0) ? avis_probe_unit(&s->probe) * aux : 0.0;
+        s->xh[m * xl + s->xpos] = xi;
+        f[m] = f[m] + xi;
+    }
+    s->k += 1;
+    if (!e) return AVIS_OK;
+    /* one pass over V: the pending step (xi of the last sample: xw + 1), then with the model
+     * before this sample's update eps_i = e_i - V_i . xi and g_imr = V_im . u_r */
+    for (i = 0; i + 1 < K; i += 2) { /* the errors in pairs (avis__vpass2), the last of an odd count alone */
+        double se[16] = {0.0}, se2[16] = {0.0}, te = 0.0, te2 = 0.0;
+        for (m = 0; m < M; ++m) {
+            double *v = V + i * MV + (long)m * Nv, *v2 = v + MV;
+            double *gq = s->gz + ((long)i * M + m) * R, *gq2 = gq + (long)M * R;
+            const double *x = xw + m * xl;
+            if (pend)
+                avis__vpass2(v, v2, 1, s->vc, s->vpe[i], s->vpe[i + 1], x + 1, se, &te, se2, &te2, x, uw, Nv, gq, gq2);
+            else
+                avis__vpass2(v, v2, 0, 0.0, 0.0, 0.0, x + 1, se, &te, se2, &te2, x, uw, Nv, gq, gq2);
+            for (r = 1; r < R; ++r) {
+                gq[r] = avis__dot(v, uw + r * ul, Nv);
+                gq2[r] = avis__dot(v2, uw + r * ul, Nv);
+            }
+        }
+        if (aux > 0.0) {
+            s->eps[i] = e[i] - avis__dot_sum(se, te);
+            s->eps[i + 1] = e[i + 1] - avis__dot_sum(se2, te2);
+        }
+    }
+    for (; i < K; ++i) {
+        double se[16] = {0.0}, te = 0.0;
+        for (m = 0; m < M; ++m) {
+            double *v = V + i * MV + (long)m * Nv, *gq = s->gz + ((long)i * M + m) * R;
+            const double *x = xw + m * xl;
+            gq[0] = pend ? avis__vpass_upd(v, s->vc, s->vpe[i], x + 1, &se[0], &te, x, uw, Nv)
+                         : avis__vpass(&se[0], &te, v, x, uw, Nv);
+            for (r = 1; r < R; ++r) gq[r] = avis__dot(v, uw + r * ul, Nv);
+        }
+        if (aux > 0.0) s->eps[i] = e[i] - avis__dot_sum(se, te);
+    }
+    s->vpend = 0;
+    if (aux > 0.0) eps = s->eps; /* without a probe eps = e - V 0 = e exactly */
+    { /* the g history and its running power, (i, m, r) in order as the plain path */
+        double add = 0.0, drop = 0.0;
+        const long KMR = (long)K * M * R;
+        long q;
+        for (q = 0; q < KMR; ++q) {
+            const double h = s->gh[q * gl + s->gpos + Nw - 1];
+            drop += h * h;
+        }
+        avis_fxlms__ring_back(s->gh, KMR, gl, Nw, &s->gpos);
+        for (q = 0; q < KMR; ++q) {
+            const double g = s->gz[q];
+            s->gh[q * gl + s->gpos] = g;
+            add += g * g;
+        }
+        s->g_power += add - drop;
+    }
+    ident = s->identifying && aux > 0.0 && s->id.mu_v > 0.0;
+    check = s->adapting || s->identifying;
+    if (!check) return AVIS_OK;
+    for (i = 0; i < K; ++i)
+        if (!isfinite(eps[i])) finite = 0;
+    epsv = eps;
+    if (ident && finite) { /* every new H and V weight is checked before any is written */
+        double emax = 0.0, vb;
+        if (Nh) {
+            double pw = 0.0;
+            for (r = 0; r < R; ++r)
+                for (j = 0; j < Nh; ++j) pw += uw[r * ul + j] * uw[r * ul + j];
+            c2h = 2.0 * (c->normalized ? s->id.mu_h / (pw + c->eps) : s->id.mu_h);
+            for (i = 0; i < K; ++i) {
+                const double *hw = s->H + (long)i * R * Nh;
+                double acc = 0.0;
+                for (r = 0; r < R; ++r)
+                    for (j = 0; j < Nh; ++j) acc += hw[r * Nh + j] * uw[r * ul + j];
+                s->epsv[i] = eps[i] - acc;
+                for (r = 0; r < R; ++r)
+                    for (j = 0; j < Nh; ++j)
+                        if (!isfinite(hw[r * Nh + j] + c2h * (s->epsv[i] * uw[r * ul + j]))) finite = 0;
+            }
+            epsv = s->epsv;
+        }
+        for (i = 0; i < K; ++i)
+            if (fabs(epsv[i]) > emax) emax = fabs(epsv[i]);
+        vb = (s->vbound + c2v * (emax * (3.5 * aux))) * (1.0 + 0x1p-40);
+        if (finite && !(vb < AVIS_FXLMS_VBOUND_LIMIT)) { /* the exact check (rare) */
+            vb = 0.0;
+            for (i = 0; i < K && finite; ++i)
+                for (m = 0; m < M && finite; ++m) {
+                    const double mx = avis__axpy_absmax(V + i * MV + (long)m * Nv, c2v, epsv[i], xw + m * xl, Nv);
+                    if (mx - mx != 0.0) finite = 0;
+                    else if (mx > vb) vb = mx;
+                }
+        }
+        s->vbound = finite ? vb : s->vbound;
+    }
+    if (s->adapting && finite) {
+        const double step = c->normalized ? c->mu_w / ((s->g_power > 0.0 ? s->g_power : 0.0) + c->eps) : c->mu_w;
+        c2w = 2.0 * step;
+        finite = avis_fxlms__w_pass(s, s->id.remove_aux ? eps : e, c2w, 0);
+    }
+    if (!finite) {
+        s->adapting = 0;
+        s->identifying = 0;
+        s->diverged_at = s->k - 1;
+        return AVIS_DIVERGED;
+    }
+    if (ident) { /* commit H, V (pending: applied in the next pass), then W */
+        for (i = 0; i < K && Nh; ++i) {
+            double *hw = s->H + (long)i * R * Nh;
+            for (r = 0; r < R; ++r)
+                for (j = 0; j < Nh; ++j) hw[r * Nh + j] += c2h * (epsv[i] * uw[r * ul + j]);
+        }
+        for (i = 0; i < K; ++i) s->vpe[i] = epsv[i];
+        s->vc = c2v;
+        s->vpend = 1;
+    }
+    if (s->adapting) avis_fxlms__w_pass(s, s->id.remove_aux ? eps : e, c2w, 1);
     return AVIS_OK;
 }
 
@@ -1380,7 +1956,8 @@ static inline int avis_fxlms__step_plain(avis_fxlms_t *s, const double *u, const
 /* One sample: reference u (n_ref) -> command f (n_act, incl. the probe); with e (n_err) the update. */
 static inline int avis_fxlms_step(avis_fxlms_t *s, const double *u, const double *e, double *f)
 {
-    return s->packed ? avis_fxlms__step_packed(s, u, e, f) : avis_fxlms__step_plain(s, u, e, f);
+    if (!s->packed) return avis_fxlms__step_plain(s, u, e, f);
+    return s->Vw ? avis_fxlms__step_ident_packed(s, u, e, f) : avis_fxlms__step_packed(s, u, e, f);
 }
 
 #endif /* AVIS_ADAPTIVE_H */
