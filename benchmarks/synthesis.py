@@ -20,16 +20,18 @@ Protocol (what is library and what is ours)
   ``1e-8 (1 + max |B|, |C|, |D|)`` (a plant whose optimum is 0).  Its start level is
   the first feasible level our search reaches, ``max(1, 2 gamma_D11) * 4^k`` (the same
   upper bound, without the search that finds it).
-* both results are re-verified the same way: ``hinf_norm(lft_lower(P, K))`` of
-  :mod:`avis_design.synthesis.norms` (``inf`` = unstable closed loop).  ``gap`` = (verified
-  gamma / best verified gamma of that plant) - 1.
-* ``verify`` column: CPU time of that re-verification of our controller alone
-  (``lft_lower`` + ``hinf_norm``), the part of our timed call that ``sb10ad`` has no
-  counterpart for.
+* both results are re-verified the same way, by a referee outside both timed calls:
+  ``hinf_norm(lft_lower(P, K))`` of :mod:`avis_design.synthesis.norms` (our own level-set
+  iteration; ``inf`` = unstable closed loop).  ``gap`` = (verified gamma / best verified
+  gamma of that plant) - 1.
+* ``verify`` column: CPU time of the closed-loop check our call runs on its controller
+  (``hinfinity._verified_norm``: the closed loop from plain matrices, stability with a
+  tolerance relative to scale, the norm by SLICOT ``ab13dd``), the part of our timed call
+  that ``sb10ad`` has no counterpart for.
 * two ratios: ``cpu ratio`` = ours / ``sb10ad`` alone, and ``vs checked`` = ours /
-  (``sb10ad`` + the same re-verification of *its* controller, timed the same way) -- what a
-  careful user runs, since SB10AD's reported gamma is not a verified closed-loop norm (it
-  is off on some plants, see the gap column).
+  (``sb10ad`` + the same check of *its* controller, timed the same way) -- what a careful
+  user runs, since SB10AD's reported gamma is not a verified closed-loop norm (it is off
+  on some plants, see the gap column).
 * times: best of ``--repeat`` runs, wall (``perf_counter``) and CPU (``process_time``);
   the 1-minute load average is printed before and after (other processes share the
   cores, so compare the CPU columns and repeat on a quiet machine before drawing fine
@@ -58,7 +60,8 @@ import slycot  # noqa: E402
 from avis_design import rigs  # noqa: E402
 from avis_design.synthesis import examples as ex  # noqa: E402
 from avis_design.synthesis import hinf_norm, hinfsyn, lft_lower, makeweight  # noqa: E402
-from avis_design.synthesis.hinfinity import _abs_floor, _gamma_d, _normalise, check_plant  # noqa: E402
+from avis_design.synthesis.hinfinity import (_abs_floor, _gamma_d, _normalise, _verified_norm,  # noqa: E402
+                                             check_plant)
 from avis_design.synthesis.plants import avis_plant  # noqa: E402
 from derivations.designs import stage_on_avis_hinf, tcn25 as tcn25_designs  # noqa: E402
 
@@ -125,8 +128,13 @@ def best_time(fn, repeat):
 
 
 def verified_gamma(P, K, nmeas, ncon):
-    """Closed-loop H-infinity norm ``||F_l(P, K)||_inf`` (``inf`` if unstable)."""
+    """Closed-loop H-infinity norm ``||F_l(P, K)||_inf`` by the referee ``hinf_norm`` (``inf`` if unstable)."""
     return float(hinf_norm(lft_lower(P, K, nmeas, ncon))[0])
+
+
+def checked_gamma(P, K, nmeas, ncon):
+    """The closed-loop check inside ``hinfsyn`` applied to ``K`` (``inf`` if unstable)."""
+    return _verified_norm(P, K, nmeas, ncon)
 
 
 def start_level(P, nmeas, ncon, gamma):
@@ -154,12 +162,14 @@ def compare(name, P, nmeas, ncon, rtol, repeat):
         nan = math.nan
         return dict(name=f"{name} [hinfsyn {type(exc).__name__}]", n=P.nstates, w_o=nan, c_o=nan, w_s=nan,
                     c_s=nan, c_v=nan, c_vs=nan, g_o=nan, g_s=nan, gap_o=nan, gap_s=nan, n_eval=0)
-    _, c_v, g_o = best_time(lambda: verified_gamma(P, r.K, nmeas, ncon), repeat)
+    _, c_v, _ = best_time(lambda: checked_gamma(P, r.K, nmeas, ncon), repeat)
+    g_o = verified_gamma(P, r.K, nmeas, ncon)
     gtol = max(rtol * g_o, _abs_floor(P))          # our stopping rule, as an absolute width
     g0 = start_level(P, nmeas, ncon, r.gamma_opt_bounds[1])
     try:
         w_s, c_s, (Ks, _) = best_time(lambda: sb10ad(P, nmeas, ncon, g0, gtol), repeat)
-        _, c_vs, g_s = best_time(lambda: verified_gamma(P, Ks, nmeas, ncon), repeat)
+        _, c_vs, _ = best_time(lambda: checked_gamma(P, Ks, nmeas, ncon), repeat)
+        g_s = verified_gamma(P, Ks, nmeas, ncon)
         err = ""
     except Exception as exc:  # slycot raises on some plants
         w_s = c_s = c_vs = g_s = math.nan
@@ -225,8 +235,8 @@ def main(argv=None):
         print(f"growth exponent of CPU time: ours {growth_exponent(orders, [r['c_o'] for r in scale]):.2f}, "
               f"sb10ad {growth_exponent(orders, [r['c_s'] for r in scale]):.2f}")
     print(f"\nload average after: {os.getloadavg()}.  cpu ratio = ours / sb10ad CPU time (verify: our "
-          "re-verification, included in ours); gaps relative "
-          "to the best verified gamma of the row (closed-loop norms recomputed by hinf_norm).")
+          "closed-loop check, included in ours; vs checked = ours / (sb10ad + that check of its controller)); "
+          "gaps relative to the best verified gamma of the row (closed-loop norms recomputed by hinf_norm).")
     return rows, scale
 
 

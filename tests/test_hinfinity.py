@@ -1,4 +1,7 @@
-"""Tests for avis_design.synthesis: H-infinity norm, LMI cross-checks, hinfsyn, state feedback.
+"""Tests for avis_design.synthesis: H-infinity norm, LMI cross-checks, hinfsyn, state feedback,
+and the closed-loop check inside hinfsyn (stability relative to scale against the full
+eigenvector-based criterion, closed-form norms, SLICOT AB13DD and our own hinf_norm, the
+fallback when SLICOT fails).
 
 Reference values:
 * Skogestad & Postlethwaite, Multivariable Feedback Control (2nd ed.), Example 2.11
@@ -15,6 +18,7 @@ import control
 import cvxpy as cp
 import numpy as np
 import pytest
+import scipy.linalg as sla
 import slycot
 
 from avis_design.synthesis.examples import random_generalized_plant
@@ -484,3 +488,88 @@ def test_random_plant_sweep_vs_lmi():
             continue
         assert r.gamma_opt_bounds[1] == pytest.approx(g_lmi, rel=1e-2, abs=1e-6)
     assert lmi_failures <= 5
+
+
+# ---------------------------------------------------------------------------
+# the closed-loop check inside hinfsyn (stability relative to scale, AB13DD norm)
+# ---------------------------------------------------------------------------
+
+def _full_stability(A):
+    """The stability criterion of ``_closed_loop_stable`` without its shortcut (public scipy calls)."""
+    from avis_design.synthesis import hinfinity as H
+
+    if A.shape[0] == 0:
+        return True
+    Ab = sla.matrix_balance(A, permute=False)[0]
+    ev, vl, vr = sla.eig(Ab, left=True, right=True)
+    scale = max(1.0, np.linalg.norm(Ab, 1))
+    return bool(np.all(np.isfinite(ev)) and ev.real.max() < 0 and not H._on_axis(ev, vl, vr, scale).any())
+
+
+def test_closed_loop_check_values_and_tolerances():
+    from avis_design.synthesis import hinfinity as H
+
+    # 1/(s+1): norm 1; 2/(s^2 + 0.2 s + 1): resonant peak 2 / (0.2 sqrt(1 - 0.01)) = 10.0504
+    assert H._verify_matrices((np.array([[-1.0]]), np.array([[1.0]]), np.array([[1.0]]),
+                               np.zeros((1, 1)))) == pytest.approx(1.0, rel=1e-9)
+    A = np.array([[0.0, 1.0], [-1.0, -0.2]])
+    mats = (A, np.array([[0.0], [2.0]]), np.array([[1.0, 0.0]]), np.zeros((1, 1)))
+    assert H._verify_matrices(mats) == pytest.approx(2.0 / (0.2 * math.sqrt(0.99)), rel=1e-9)
+    # unstable, marginal (Re below the accuracy floor of a matrix of size 1e6) and
+    # undamped-in-the-relative-sense poles are rejected; a slow well-damped pole is not
+    for lam, scale, stable in [(0.1, 1.0, False), (-1e-14, 1.0, False), (-1e-7, 1e6, False),
+                               (-1e-6, 1.0, True), (-1e-6, 1e3, True)]:
+        Acl = np.diag([lam, -scale])
+        assert H._closed_loop_stable(Acl) is stable, (lam, scale)
+        assert _full_stability(Acl) is stable
+    # a resonance with damping ratio 1e-10 is on the axis; 1e-6 is not
+    for zeta, stable in [(1e-10, False), (1e-6, True)]:
+        w = 10.0
+        Acl = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
+        assert H._closed_loop_stable(Acl) is stable
+    assert math.isinf(H._verify_matrices((np.diag([0.1, -1.0]), np.ones((2, 1)), np.ones((1, 2)),
+                                          np.zeros((1, 1)))))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_closed_loop_stability_shortcut_matches_full_criterion(seed):
+    """The eigenvector-free shortcut decides like the full axis test on matrices with poles
+    clear of the axis, near it (relative 1e-12 .. 1e-5) and on it."""
+    from avis_design.synthesis import hinfinity as H
+
+    rng = np.random.default_rng(seed)
+    for shift in (1.0, 1e-3, 1e-5, 1e-8, 1e-12, 0.0, -1e-3):
+        n = int(rng.integers(1, 8))
+        A = rng.standard_normal((n, n)) * 10.0 ** rng.uniform(-2, 4)
+        A = A - (np.linalg.eigvals(A).real.max() + shift * np.abs(A).max()) * np.eye(n)
+        assert H._closed_loop_stable(A) == _full_stability(A), (seed, shift)
+
+
+def test_hinfsyn_gamma_is_the_ab13dd_norm_and_the_referee_agrees():
+    """HinfResult.gamma = AB13DD's norm of CL (no equilibration, 1e-10); our own level-set
+    iteration hinf_norm agrees to its 1e-6 accuracy."""
+    for seed in (0, 1, 2):
+        P = random_plant(seed, 3, 2, 2, 1, 1, seed % 2 == 0, seed == 1)
+        r = hinfsyn(P, 1, 1)
+        A, B, C, D = (np.asarray(M) for M in (r.CL.A, r.CL.B, r.CL.C, r.CL.D))
+        n, m, p = A.shape[0], B.shape[1], C.shape[0]
+        g_ab = slycot.ab13dd("C", "I", "N", "D", n, m, p, A, np.eye(n), B, C, D, tol=1e-10)[0]
+        assert r.gamma == pytest.approx(g_ab, rel=1e-12)
+        assert hinf_norm(r.CL)[0] == pytest.approx(r.gamma, rel=2e-6)
+
+
+def test_closed_loop_norm_falls_back_to_hinf_norm_when_slicot_fails(monkeypatch):
+    from avis_design.synthesis import hinfinity as H
+    from avis_design.synthesis.examples import skogestad_2_11
+
+    _, P, nmeas, ncon = skogestad_2_11()
+    r0 = hinfsyn(P, nmeas, ncon)
+
+    def broken(*args, **kwargs):
+        raise slycot.exceptions.SlycotArithmeticError("QR algorithm did not converge", 2)
+
+    monkeypatch.setattr(H.slycot, "ab13dd", broken)
+    r1 = hinfsyn(P, nmeas, ncon)
+    assert r1.gamma_design == r0.gamma_design
+    assert r1.gamma == pytest.approx(hinf_norm(r0.CL)[0], rel=1e-12)
+    assert r1.gamma == pytest.approx(r0.gamma, rel=2e-6)

@@ -14,7 +14,11 @@ when the Schur eigenvalues are clearly off (or on) the axis and may test Y first
   level to 1e-10 relative;
 * the Hamiltonian core agrees with the reference on seeded random Hamiltonians built to put
   eigenvalues on the axis, in the undecided band and clear of it (hypothesis);
-* the LAPACK helpers agree with scipy / numpy (eigenvectors, linear solves, singular case).
+* the LAPACK helpers agree with scipy / numpy (eigenvectors, linear solves, singular case,
+  singular values, eigenvalues, the PSD test at its tolerance);
+* the eigenvalue-only shortcut of the PBH / imaginary-axis-zero tests gives the full test's
+  result on seeded modal systems with modes clear of, near and on the axis, controllable or
+  not (hypothesis), and leaves the uncontrollable and axis modes to the full test.
 """
 
 import math
@@ -269,3 +273,84 @@ def test_gesv_matches_numpy_and_raises_on_singular():
 def test_lwork_cached_per_order():
     assert H._lwork("geev", 6) == H._lwork("geev", 6) >= 4 * 6
     assert H._lwork("gees", 6) >= 3 * 6
+
+
+def test_svdvals_psd_eigvals_match_numpy():
+    rng = np.random.default_rng(1)
+    for n in (1, 2, 5, 12, 40):
+        M = rng.standard_normal((n, n))
+        assert np.allclose(H._svdvals(M), np.linalg.svd(M, compute_uv=False), rtol=1e-12, atol=1e-12 * n)
+        ev, ev0 = np.sort_complex(H._eigvals(M)), np.sort_complex(np.linalg.eigvals(M))
+        assert np.allclose(ev, ev0, rtol=1e-10, atol=1e-10 * np.abs(ev0).max())
+        S = M @ M.T
+        w = np.linalg.eigvalsh(S)
+        shift = 1e-8 * max(1.0, np.abs(w).max())
+        # PSD up to 1e-8 relative: the boundary cases either side of the tolerance
+        assert H._psd(S) and H._psd(S - 0.5 * shift * np.eye(n) - w.min() * np.eye(n))
+        assert not H._psd(S - 2.0 * shift * np.eye(n) - w.min() * np.eye(n))
+    assert H._psd(np.zeros((0, 0)))
+
+
+# ---------------------------------------------------------------------------
+# eigenvalue-only shortcut of the PBH / axis-zero tests
+# ---------------------------------------------------------------------------
+
+def full_pbh(A, B, region):
+    """_pbh_bad_modes with its shortcut disabled (the eigenvector-based test on every call)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(H, "_pbh_region_clear", lambda *args, **kwargs: False)
+        return H._pbh_bad_modes(A, B, region=region)
+
+
+def modal_system(rng, res, ims, scale, cond, uncontrollable):
+    """``(A, B)`` with eigenvalues ``scale * (res + j ims)`` (conjugate pairs where ``ims > 0``)
+    in random coordinates of condition ~``cond``; the modes flagged ``uncontrollable`` get a
+    zero row of ``B`` in modal coordinates."""
+    blocks, rows = [], []
+    for re, im, unc in zip(res, ims, uncontrollable):
+        if im > 0:
+            blocks.append(scale * np.array([[re, im], [-im, re]]))
+            rows += [not unc, not unc]
+        else:
+            blocks.append(np.array([[scale * re]]))
+            rows.append(not unc)
+    Lam = sla.block_diag(*blocks)
+    n = Lam.shape[0]
+    Bm = rng.standard_normal((n, 2)) * np.array(rows, float)[:, None]
+    U, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    V, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    T = U @ np.diag(np.logspace(0, np.log10(cond), n)) @ V
+    return T @ Lam @ np.linalg.inv(T), T @ Bm
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), k=st.integers(1, 4),
+       res=st.lists(st.sampled_from([-1.0, -0.3, -1e-3, -1e-6, -1e-9, 0.0, 1e-9, 1e-6, 1e-3, 0.5]),
+                    min_size=4, max_size=4),
+       complex_modes=st.lists(st.booleans(), min_size=4, max_size=4),
+       unc=st.lists(st.booleans(), min_size=4, max_size=4),
+       scale=st.sampled_from([1.0, 1e3, 1e-2]), cond=st.sampled_from([1.0, 1e2, 1e4]),
+       region=st.sampled_from(["closed_rhp", "axis"]))
+def test_pbh_shortcut_gives_the_full_test_result(seed, k, res, complex_modes, unc, scale, cond, region):
+    rng = np.random.default_rng(seed)
+    ims = [float(rng.uniform(0.5, 3.0)) if c else 0.0 for c in complex_modes[:k]]
+    A, B = modal_system(rng, res[:k], ims, scale, cond, unc[:k])
+    full = full_pbh(A, B, region)
+    if H._pbh_region_clear(A, B, region):
+        assert full == []
+    assert H._pbh_bad_modes(A, B, region=region) == full
+
+
+def test_pbh_shortcut_fires_and_defers():
+    """The shortcut decides well-damped (stable or unstable, controllable) spectra and
+    leaves uncontrollable unstable modes and axis modes to the full test."""
+    rng = np.random.default_rng(4)
+    A, B = modal_system(rng, [-1.0, -0.3, 0.5], [2.0, 0.0, 1.0], 10.0, 1e2, [False] * 3)
+    assert H._pbh_region_clear(A, B, "closed_rhp") and H._pbh_region_clear(A, B, "axis")
+    A, B = modal_system(rng, [-1.0, 0.5], [2.0, 0.0], 10.0, 1e2, [False, True])
+    assert not H._pbh_region_clear(A, B, "closed_rhp")
+    assert len(H._pbh_bad_modes(A, B)) == 1 == len(full_pbh(A, B, "closed_rhp"))
+    A, B = modal_system(rng, [-1.0, 0.0], [2.0, 1.0], 10.0, 1e2, [False, True])
+    assert not H._pbh_region_clear(A, B, "axis")
+    assert len(H._pbh_bad_modes(A, B, region="axis")) == 2 == len(full_pbh(A, B, "axis"))
+

@@ -45,7 +45,7 @@ def test_reduction_rechecks_the_loop(design, method, order):
     P, r = design
     red = reduce_controller(P, r.K, order, nmeas=1, ncon=1, method=method)
     assert red.order == order == red.K.nstates and red.order_full == r.K.nstates
-    assert red.stable and red.gamma_full == pytest.approx(r.gamma, rel=1e-9)
+    assert red.stable and red.gamma_full == pytest.approx(r.gamma, rel=1e-6)  # hinf_norm (1e-6) vs ab13dd
     # the reported closed-loop norm, recomputed by SLICOT
     assert red.gamma == pytest.approx(ab13dd(lft_lower(P, red.K, 1, 1)), rel=1e-5)
     assert red.change == pytest.approx(red.gamma / red.gamma_full - 1, rel=1e-12)

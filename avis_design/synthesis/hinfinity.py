@@ -14,10 +14,14 @@ Who does what
   ``scipy.linalg.eig`` / ``schur`` use, to keep the per-gamma test free of wrapper
   overhead): ``dgebal`` (diagonal balancing), ``dgees`` (ordered real Schur form,
   ``Re lam < 0`` first, from which the stabilising Riccati solutions are read off),
-  ``dgeev`` (eigenvalues and left/right eigenvectors for the imaginary-axis test and the
-  PBH tests), ``dgesv`` (the ``R^-1`` products); numpy for the rest of the linear algebra.
-* :mod:`avis_design.synthesis.norms` (our own Hamiltonian iteration):
-  recomputes the closed-loop norm reported as ``HinfResult.gamma``.
+  ``dgeev`` (eigenvalues, with left/right eigenvectors for the imaginary-axis test and the
+  PBH tests), ``dgesv`` (the ``R^-1`` products), ``dgesdd`` / ``dsyevd`` (singular values,
+  symmetric eigenvalues); numpy for the rest of the linear algebra.
+* slycot ``ab13dd`` (SLICOT AB13DD, a frequency-domain level-set iteration that shares
+  nothing with the Riccati synthesis): recomputes the closed-loop norm reported as
+  ``HinfResult.gamma`` (our own :func:`avis_design.synthesis.norms.hinf_norm` iteration if
+  SLICOT reports a failure).  Our own code: the closed loop from plain matrices and its
+  stability test (eigenvalues, a tolerance relative to the scale of ``A_cl``).
 * python-control: the ``StateSpace`` container only.  ``control.hinfsyn``
   (slycot ``sb10ad``) is *not* used; the tests compare against it.
 
@@ -34,8 +38,10 @@ The products that do not depend on ``gamma`` are formed once per plant
 Schur eigenvalue is clear of the axis or one is on it beyond doubt
 (:data:`AXIS_CLEAR`, :data:`AXIS_SURE`).
 
-The final controller is accepted only if the closed loop is internally stable
-and its recomputed H-infinity norm is ``<= gamma_upper * (1 + gamma_tol)``.
+The final controller is accepted only if the closed loop is internally stable (every
+eigenvalue of ``A_cl`` in the open left half plane and off the imaginary axis in the sense
+of the axis test, relative to ``||A_cl||_1``: :func:`_closed_loop_stable`) and its
+recomputed H-infinity norm is ``<= gamma_upper * (1 + gamma_tol)``.
 
 Conventions
 -----------
@@ -60,11 +66,12 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 import scipy.linalg.lapack as _lapack
+import slycot
 
 from avis_design import validate as _v
 from avis_design.validate import InputError
 
-from .norms import MAX_ENTRY, _is_discrete, hinf_norm, is_stable
+from .norms import MAX_ENTRY, _hinf_continuous, _is_discrete, hinf_norm, is_stable
 
 __all__ = [
     "SynthesisError",
@@ -171,6 +178,8 @@ def _lwork(name, n2):
     if key not in _LWORK:
         if name == "geev":
             _LWORK[key] = int(_lapack.dgeev_lwork(n2, compute_vl=1, compute_vr=1)[0].real)
+        elif name == "geev0":
+            _LWORK[key] = int(_lapack.dgeev_lwork(n2, compute_vl=0, compute_vr=0)[0].real)
         else:
             _LWORK[key] = int(_lapack.dgees(lambda x, y=None: None, np.eye(n2), lwork=-1)[-2][0].real)
     return _LWORK[key]
@@ -243,9 +252,9 @@ def _ric_core(H, axis_tol, graph_rcond):
     Hb, _, _, sc, info = _lapack.dgebal(H, scale=1, permute=0, overwrite_a=1)
     if info < 0:
         raise np.linalg.LinAlgError(f"dgebal: illegal argument {-info}")
-    scale = max(1.0, float(np.abs(Hb).sum(axis=0).max()))      # ||Hb||_1
+    scale = max(1.0, float(np.add.reduce(np.abs(Hb), axis=0).max()))      # ||Hb||_1
     _, sdim, wr, wi, Z, _, info = _lapack.dgees(_lhp, Hb, lwork=_lwork("gees", n2), overwrite_a=0, sort_t=1)
-    finite = np.isfinite(wr).all() and np.isfinite(wi).all()
+    finite = math.isfinite(wr.sum() + wi.sum()) or (np.isfinite(wr).all() and np.isfinite(wi).all())
     gap = np.abs(wr).min() / scale if info == 0 and finite else math.nan
     if gap <= AXIS_SURE:
         return None
@@ -256,9 +265,9 @@ def _ric_core(H, axis_tol, graph_rcond):
     if sdim != n:
         return None
     V = sc[:, None] * Z[:, :n]                     # stable subspace of H
-    V = V / np.linalg.norm(V, axis=0, keepdims=True)
+    V = V / np.sqrt(np.add.reduce(V * V, axis=0, keepdims=True))     # unit columns (numpy.linalg.norm)
     U11, U21 = V[:n], V[n:]
-    s = np.linalg.svd(U11, compute_uv=False)
+    s = _svdvals(U11)
     rc = 1.0 / (s[0] / s[-1]) if s[-1] > 0 else 0.0
     if not rc >= graph_rcond:
         return None
@@ -267,11 +276,35 @@ def _ric_core(H, axis_tol, graph_rcond):
     return X, float(rc)
 
 
+def _svdvals(M):
+    """Singular values (descending) of a real ``M``: LAPACK ``dgesdd`` without vectors and with
+    the optimal workspace, the call behind ``numpy.linalg.svd(M, compute_uv=False)``."""
+    key = ("gesdd0",) + M.shape
+    if key not in _LWORK:
+        _LWORK[key] = int(_lapack.dgesdd_lwork(M.shape[0], M.shape[1], compute_uv=0)[0].real)
+    _, s, _, info = _lapack.dgesdd(M, compute_uv=0, lwork=_LWORK[key])
+    if info != 0:
+        raise np.linalg.LinAlgError("SVD did not converge" if info > 0 else f"dgesdd: illegal argument {-info}")
+    return s
+
+
 def _psd(X, tol=1e-8):
-    if X.size == 0:
+    """``X`` (symmetric) is positive semidefinite up to ``tol`` relative: smallest eigenvalue
+    ``>= -tol * max(1, max |eig|)``.  Eigenvalues (ascending) by LAPACK ``dsyevd`` on the lower
+    triangle without vectors, with the optimal workspace: the call behind
+    ``numpy.linalg.eigvalsh``."""
+    n = X.shape[0]
+    if n == 0:
         return True
-    w = np.linalg.eigvalsh(X)
-    return bool(w.min() >= -tol * max(1.0, np.abs(w).max()))
+    key = ("syevd0", n)
+    if key not in _LWORK:
+        _LWORK[key] = int(_lapack.dsyevd_lwork(n, compute_v=0, lower=1)[0])
+    w, _, info = _lapack.dsyevd(X, compute_v=0, lower=1, lwork=_LWORK[key])
+    if info != 0:
+        raise np.linalg.LinAlgError("Eigenvalues did not converge" if info > 0
+                                    else f"dsyevd: illegal argument {-info}")
+    lo, hi = float(w[0]), float(w[-1])
+    return bool(lo >= -tol * max(1.0, -lo, hi))
 
 
 def lft_lower(P, K, nmeas: int, ncon: int) -> control.StateSpace:
@@ -292,8 +325,14 @@ def lft_lower(P, K, nmeas: int, ncon: int) -> control.StateSpace:
                                   f"({ncon}x{nmeas}), got {K.noutputs}x{K.ninputs}", "K")
     if K.nstates and _is_discrete(P) != _is_discrete(K):
         raise SynthesisInputError(f"K: sampling time {K.dt} does not match P's {P.dt}", "K")
-    A, B, C, D = (np.asarray(M, dtype=float) for M in (P.A, P.B, P.C, P.D))
-    Ak, Bk, Ck, Dk = (np.asarray(M, dtype=float) for M in (K.A, K.B, K.C, K.D))
+    mats = _lft_matrices(*(np.asarray(M, dtype=float) for M in (P.A, P.B, P.C, P.D, K.A, K.B, K.C, K.D)),
+                         nmeas, ncon)
+    return _closed_loop_ss(P, mats, ncon, nmeas)
+
+
+def _lft_matrices(A, B, C, D, Ak, Bk, Ck, Dk, nmeas, ncon):
+    """``(Acl, Bcl, Ccl, Dcl)`` of ``F_l(P, K)`` from float arrays (no checks; the formulas of
+    :func:`lft_lower`).  SynthesisError if ``I - D22 DK`` is singular."""
     m1 = B.shape[1] - ncon
     p1 = C.shape[0] - nmeas
     B1, B2 = B[:, :m1], B[:, m1:]
@@ -307,16 +346,27 @@ def lft_lower(P, K, nmeas: int, ncon: int) -> control.StateSpace:
     # y = Mi (C2 x + D22 Ck xk + D21 w);  u = Ck xk + Dk y
     Yx, Yk, Yw = Mi @ C2, Mi @ D22 @ Ck, Mi @ D21
     Ux, Uk, Uw = Dk @ Yx, Ck + Dk @ Yk, Dk @ Yw
-    Acl = np.block([[A + B2 @ Ux, B2 @ Uk], [Bk @ Yx, Ak + Bk @ Yk]])
+    n = A.shape[0]
+    Acl = np.empty((n + Ak.shape[0],) * 2)
+    Acl[:n, :n] = A + B2 @ Ux
+    Acl[:n, n:] = B2 @ Uk
+    Acl[n:, :n] = Bk @ Yx
+    Acl[n:, n:] = Ak + Bk @ Yk
     Bcl = np.vstack([B1 + B2 @ Uw, Bk @ Yw])
     Ccl = np.hstack([C1 + D12 @ Ux, D12 @ Uk])
     Dcl = D11 + D12 @ Uw
+    return Acl, Bcl, Ccl, Dcl
+
+
+def _closed_loop_ss(P, mats, ncon, nmeas):
+    """The closed loop ``mats = (Acl, Bcl, Ccl, Dcl)`` as a StateSpace with ``P``'s timebase and
+    the names of ``P``'s exogenous inputs and performance outputs."""
     ins = _labels(P, "input")
     outs = _labels(P, "output")
     kw = {}
     if ins is not None and outs is not None:
-        kw = dict(inputs=ins[:m1], outputs=outs[:p1])
-    return control.ss(Acl, Bcl, Ccl, Dcl, P.dt, **kw)
+        kw = dict(inputs=ins[:P.ninputs - ncon], outputs=outs[:P.noutputs - nmeas])
+    return control.ss(*mats, P.dt, **kw)
 
 
 # ----------------------------------------------------------------------------
@@ -367,7 +417,44 @@ def _on_axis(ev, vl, vr, scale, damping=None):
     return (np.abs(ev.real) <= damping * np.abs(ev)) | (np.abs(ev.real) <= floor)
 
 
-def _pbh_bad_modes(A, B, *, region="closed_rhp"):
+def _pbh_region_clear(A, B, region, ev=None) -> bool:
+    """True if the rank test of :func:`_pbh_bad_modes` on ``(A, B)`` is certain to find nothing.
+
+    Decided from eigenvalues without eigenvectors (``ev``: the eigenvalues of ``A`` or of
+    ``A^T``, computed if None), with ``ub = max(1, ||A||_F, ||B||_F)`` (Frobenius bounds the
+    2-norm ``scale`` of the full test from above):
+
+    * every ``lam`` has ``|Re lam| > AXIS_CLEAR ub`` and relative damping
+      ``> 10 AXIS_DAMPING_TOL``: the region's axis floor is at most ``10 sqrt(eps) scale``
+      (1.5e-7 scale, the condition-number cap), so none is on the axis, and for ``"axis"``
+      nothing is selected;
+    * ``"closed_rhp"``: the selected eigenvalues are then exactly those with ``Re lam > 0``;
+      each passes the rank test if ``sigma_n([A - lam I, B]) > AXIS_CLEAR ub``, since the
+      test's threshold is at most ``max(1e-8, 1e3 eps, 10 sqrt(eps)) scale``.
+
+    Under the error model of :data:`AXIS_CLEAR` (computed eigenvalues accurate to well below
+    these margins, so ``sigma_n`` moves by less than them too) the verdict is the same
+    whichever eigenvalue computation (with or without eigenvectors) produced ``lam``.
+    """
+    if ev is None:
+        ev = _eigvals(A)
+    if not np.isfinite(ev).all():
+        return False
+    ub = max(1.0, math.sqrt(float(np.sum(A * A))), math.sqrt(float(np.sum(B * B))))
+    are = np.abs(ev.real)
+    if not (are.min() > AXIS_CLEAR * ub and (are > 10.0 * AXIS_DAMPING_TOL * np.abs(ev)).all()):
+        return False
+    if region == "axis":
+        return True
+    n = A.shape[0]
+    for lam in ev[ev.real > 0]:
+        M = np.hstack([A - lam * np.eye(n), B])
+        if np.linalg.svd(M, compute_uv=False)[n - 1] <= AXIS_CLEAR * ub:
+            return False
+    return True
+
+
+def _pbh_bad_modes(A, B, *, region="closed_rhp", ev=None):
     """Eigenvalues of A in the region that fail the PBH rank test rank[A - lam I, B] = n.
 
     ``region="closed_rhp"``: ``Re lam >= 0`` or on the imaginary axis in the sense of
@@ -385,10 +472,16 @@ def _pbh_bad_modes(A, B, *, region="closed_rhp"):
     whether or not ``lam`` itself is controllable, so the test is only asked to
     distinguish what the spectrum separates; and never below the accuracy floor
     ``max(1e3 eps scale, 10 * err(lam))`` of a truly uncontrollable mode.
+
+    ``ev``: optional eigenvalues of ``A`` (or of ``A^T``) for the shortcut
+    :func:`_pbh_region_clear`, which returns ``[]`` without eigenvectors or rank tests when
+    every eigenvalue is far outside the region.
     """
     n = A.shape[0]
     bad = []
     if n == 0:
+        return bad
+    if _pbh_region_clear(A, B, region, ev):
         return bad
     eps = np.finfo(float).eps
     scale = max(1.0, np.linalg.norm(A, 2), np.linalg.norm(B, 2) if B.size else 0.0)
@@ -454,13 +547,14 @@ def _check_plant(P, nmeas, ncon):
             "is not full row rank: every measurement must be corrupted directly by an "
             "exogenous input (singular problem). Add measurement noise "
             "(an extra input w_n entering y through eps*I)")
-    bad = _pbh_bad_modes(A, B2)
+    ev_a = _eigvals(A) if A.shape[0] else None      # shortcut data of both PBH tests on A
+    bad = _pbh_bad_modes(A, B2, ev=ev_a)
     if bad:
         raise SynthesisError(
             f"(A, B2) is not stabilisable: mode(s) {bad} cannot be moved by u. Typical cause: "
             "a weight with a pole on the imaginary axis or in the RHP (e.g. an integrator in "
             "W1) that u does not drive; shift weight poles into the open LHP (s -> s + eps)")
-    bad = _pbh_bad_modes(A.T, C2.T)
+    bad = _pbh_bad_modes(A.T, C2.T, ev=ev_a)
     if bad:
         raise SynthesisError(
             f"(C2, A) is not detectable: mode(s) {bad} are not seen by y. Typical cause: a "
@@ -569,6 +663,8 @@ class _GammaFree:
     C1T: np.ndarray
     Ip1: np.ndarray
     Im1: np.ndarray
+    Ex: np.ndarray       # diag(I_m1, 0): R(gamma) = Gx - gamma^2 Ex
+    Ey: np.ndarray       # diag(I_p1, 0): Rt(gamma) = Gy - gamma^2 Ey
     first: str = "X"     # Hamiltonian tested first (the one that failed last)
 
 
@@ -590,7 +686,8 @@ def _gamma_free(N: _Normalised) -> _GammaFree:
         B=B, C=C, Gx=D1dot.T @ D1dot, Gy=Ddot1 @ Ddot1.T,
         D1dotT_C1=D1dotT_C1, B1_Ddot1T=B1_Ddot1T, Ddot1_B1T=Ddot1 @ B1.T, D1dot=D1dot, D1dotT=D1dot.T,
         Ddot1=Ddot1, Ddot1T=Ddot1.T, BT=B.T,
-        AT=A.T, CT=C.T, B1T=B1.T, C1T=C1.T, Ip1=np.eye(p1), Im1=np.eye(m1))
+        AT=A.T, CT=C.T, B1T=B1.T, C1T=C1.T, Ip1=np.eye(p1), Im1=np.eye(m1),
+        Ex=np.diag(np.r_[np.ones(m1), np.zeros(m2)]), Ey=np.diag(np.r_[np.ones(p1), np.zeros(p2)]))
     N.__dict__["_pre"] = pre
     return pre
 
@@ -649,20 +746,17 @@ def _riccati_pair_unchecked(N: _Normalised, gamma):
     n = N.A.shape[0]
     p1, m1 = N.D11.shape
     g2 = gamma**2
-    R = pre.Gx.copy()
-    R[range(m1), range(m1)] -= g2
-    Rt = pre.Gy.copy()
-    Rt[range(p1), range(p1)] -= g2
-    sides = {"X": lambda: _x_side(N, pre, R), "Y": lambda: _y_side(N, pre, Rt)}
+    R = pre.Gx - g2 * pre.Ex          # exact: only the first m1 diagonal entries change
+    Rt = pre.Gy - g2 * pre.Ey
     got = {}
     for side in ((pre.first, "Y" if pre.first == "X" else "X")):
-        out = sides[side]()
+        out = _x_side(N, pre, R) if side == "X" else _y_side(N, pre, Rt)
         if isinstance(out, str):
             pre.first = side
             return None, out
         got[side] = out
     (X, rc_x), (Y, rc_y) = got["X"], got["Y"]
-    rho = float(np.max(np.abs(np.linalg.eigvals(X @ Y)))) if n else 0.0
+    rho = float(np.abs(_eigvals(X @ Y)).max()) if n else 0.0
     if rho >= gamma**2 * (1.0 - 1e-9):
         return None, f"rho(X Y) = {rho:.6g} >= gamma^2 = {gamma**2:.6g}"
     F = -_gesv(R, pre.D1dotT_C1 + pre.B.T @ X)
@@ -754,8 +848,9 @@ class HinfResult:
     K : controller ``u = K y`` (control.StateSpace, continuous time), inputs
         named like ``P``'s measurements, outputs like ``P``'s controls.
     CL : closed loop ``w -> z`` = ``F_l(P, K)`` with ``P``'s signal names.
-    gamma : H-infinity norm of ``CL`` recomputed with
-        :func:`avis_design.synthesis.norms.hinf_norm` (not a solver's claim).
+    gamma : H-infinity norm of ``CL`` recomputed by SLICOT ``AB13DD`` (slycot ``ab13dd``,
+        relative accuracy :data:`VERIFY_RTOL`; :func:`avis_design.synthesis.norms.hinf_norm`
+        if SLICOT fails), not a solver's claim.
     gamma_opt_bounds : ``(lower, upper)`` bisection bracket of the optimal
         gamma: ``lower`` infeasible (or the D11 bound), ``upper`` feasible
         (:func:`hinf_controller`: ``(nan, gamma_design)``, no bisection).
@@ -820,22 +915,114 @@ def _rcond_transforms(parts):
     return float(s12[-1] / s12[0]), float(s21[-1] / s21[0])
 
 
+def _eigvals(M):
+    """Eigenvalues of a real square ``M`` (order >= 1): LAPACK ``dgeev`` without eigenvectors and
+    with the optimal workspace, the call behind ``numpy.linalg.eigvals``."""
+    wr, wi, _, _, info = _lapack.dgeev(M, compute_vl=0, compute_vr=0, lwork=_lwork("geev0", M.shape[0]))
+    if info != 0:
+        raise np.linalg.LinAlgError("eig algorithm (geev) did not converge")
+    return wr + 1j * wi
+
+
+def _closed_loop_stable(Acl) -> bool:
+    """Internal stability of a continuous closed loop, by a tolerance relative to its scale.
+
+    ``Ab`` = ``Acl`` diagonally balanced (LAPACK ``dgebal``, scaling only: same eigenvalues,
+    as in :func:`_ric_core`), ``scale = max(1, ||Ab||_1)``.  Stable iff every eigenvalue
+    ``lam`` has ``Re lam < 0`` and is off the imaginary axis in the sense of
+    :func:`_on_axis` (relative damping above :data:`AXIS_DAMPING_TOL`, real part above the
+    accuracy floor ``max(AXIS_FLOOR_EPS eps scale, 10 eps scale cond(lam))``).  Balancing
+    keeps the floor tied to the accuracy of the eigenvalues: a controller with entries of
+    size 1e7 (a D-scaled plant) next to a well-conditioned weight pole at ``-1e-6`` leaves
+    that pole stable.  The eigenvectors (for the condition numbers) are computed only when
+    some eigenvalue has ``|Re lam| <= AXIS_CLEAR scale`` or relative damping
+    ``<= 10 AXIS_DAMPING_TOL``; beyond both margins the verdict cannot depend on them (the
+    floor is at most ``10 sqrt(eps) scale``).
+    """
+    if Acl.shape[0] == 0:
+        return True
+    if not np.isfinite(Acl).all():
+        return False
+    Ab, _, _, _, info = _lapack.dgebal(Acl, scale=1, permute=0)
+    if info < 0:
+        raise np.linalg.LinAlgError(f"dgebal: illegal argument {-info}")
+    ev = _eigvals(Ab)
+    if not np.isfinite(ev).all() or ev.real.max() >= 0.0:
+        return False
+    scale = max(1.0, float(np.add.reduce(np.abs(Ab), axis=0).max()))
+    re = -ev.real
+    if re.min() > AXIS_CLEAR * scale and (re > 10.0 * AXIS_DAMPING_TOL * np.abs(ev)).all():
+        return True
+    ev, vl, vr = _eig_lr(Ab)
+    return bool(np.isfinite(ev).all() and ev.real.max() < 0.0 and not _on_axis(ev, vl, vr, scale).any())
+
+
+#: Relative accuracy asked of SLICOT ``AB13DD`` in the closed-loop verification.
+VERIFY_RTOL = 1e-10
+
+
+def _closed_loop_norm(Acl, Bcl, Ccl, Dcl) -> float:
+    """H-infinity norm of a stable continuous closed loop by SLICOT ``AB13DD`` (slycot).
+
+    ``AB13DD`` is the Bruinsma-Steinbuch level-set iteration on the structured Hamiltonian
+    of ``G(s) = Ccl (sI - Acl)^-1 Bcl + Dcl`` (relative accuracy :data:`VERIFY_RTOL`): a
+    frequency-domain computation that shares nothing with the Riccati/Schur synthesis.
+    SLICOT's equilibration is off (``equil='N'``): on ill-conditioned near-optimal closed
+    loops (``cond(Acl)`` 1e9..1e11) its scaling can lift the computed peak above the design
+    level, which bounds the true norm, by up to 2e-5 relative, while the unscaled run stays
+    within 1e-7 of our own level-set iteration.  Should SLICOT report a failure, our own
+    level-set iteration (:func:`avis_design.synthesis.norms.hinf_norm`, relative accuracy
+    1e-6) is used instead.
+    """
+    n, m, p = Acl.shape[0], Bcl.shape[1], Ccl.shape[0]
+    if m == 0 or p == 0:
+        return 0.0
+    if n == 0:
+        return _smax(Dcl)
+    try:
+        return float(slycot.ab13dd("C", "I", "N", "D", n, m, p, Acl, np.eye(n), Bcl, Ccl, Dcl,
+                                   tol=VERIFY_RTOL)[0])
+    except (slycot.exceptions.SlycotError, ValueError, ArithmeticError):
+        return float(_hinf_continuous(Acl, Bcl, Ccl, Dcl, 1e-6)[0])
+
+
+def _verify_matrices(mats) -> float:
+    """Verified closed-loop norm of ``mats = (Acl, Bcl, Ccl, Dcl)``: ``inf`` if not stable
+    (:func:`_closed_loop_stable`), else :func:`_closed_loop_norm`."""
+    if not _closed_loop_stable(mats[0]):
+        return math.inf
+    return _closed_loop_norm(*mats)
+
+
+def _verified_norm(P, K, nmeas: int, ncon: int) -> float:
+    """The closed-loop verification :func:`hinfsyn` applies, for any controller ``K`` of a
+    continuous plant ``P`` (StateSpace, ``u = K y``): ``||F_l(P, K)||_inf`` by
+    :func:`_closed_loop_norm`, ``inf`` if the closed loop is not stable.  No argument checks."""
+    mats = _lft_matrices(*(np.asarray(M, dtype=float) for M in (P.A, P.B, P.C, P.D, K.A, K.B, K.C, K.D)),
+                         nmeas, ncon)
+    return _verify_matrices(mats)
+
+
 def _build_and_verify(P, N, g, sol, nmeas, ncon):
-    """Controller at level ``g`` from the Riccati data ``sol``: ``(K, CL, ||CL||)`` or a reason."""
+    """Controller at level ``g`` from the Riccati data ``sol``: ``(K, CL, ||CL||)`` or a reason.
+
+    The closed loop is formed from the plain matrices (:func:`_lft_matrices`), its stability
+    and norm checked by :func:`_verify_matrices`; the StateSpace objects are built once.
+    """
     try:
         Ak, Bk, Ck, Dk = _controller_original(N, g, sol)
+        mats = _lft_matrices(P.A, P.B, P.C, P.D, Ak, Bk, Ck, Dk, nmeas, ncon)
     except (np.linalg.LinAlgError, SynthesisError) as exc:
         return None, f"gamma={g:.6g}: {exc}"
+    gcl = _verify_matrices(mats)
+    if math.isinf(gcl):
+        return None, f"gamma={g:.6g}: closed loop not stable"
     kw = {}
     ins, outs = _labels(P, "input"), _labels(P, "output")
     if ins is not None and outs is not None:
         kw = dict(inputs=outs[P.noutputs - nmeas:], outputs=ins[P.ninputs - ncon:])
     K = control.ss(Ak, Bk, Ck, Dk, **kw)
-    CL = lft_lower(P, K, nmeas, ncon)
-    if not is_stable(CL):
-        return None, f"gamma={g:.6g}: closed loop not stable"
-    gcl, _ = hinf_norm(CL)
-    return (K, CL, float(gcl)), ""
+    return (K, _closed_loop_ss(P, mats, ncon, nmeas), float(gcl)), ""
 
 
 def _optimal_bracket(N, gd, gamma_tol, abs_floor, gamma_max=None):

@@ -64,7 +64,7 @@ Who does what
   frequency sweep of ``P11 + P12 K (I - P22 K)^-1 P21`` (the standard LFT formula, not the
   push-through one).  :func:`full_order_gap` gives the full-order optimum by
   :func:`~avis_design.synthesis.hinfinity.hinfsyn` on the same plant (its gamma recomputed
-  by ``hinf_norm`` and by a sweep) and the ratio tuned / full order (>= 1 up to the
+  by SLICOT ``ab13dd`` and by a sweep) and the ratio tuned / full order (>= 1 up to the
   bisection tolerance: a fixed structure cannot beat the full-order optimum).
 * numpy: frequency responses of P by batched linear solves, SVDs; python-control:
   the controller's StateSpace.
@@ -895,7 +895,7 @@ def full_order_gap(P, nmeas: int, ncon: int, peak: float, *, gamma_tol: float = 
     """The full-order optimum on the same plant and the ratio ``peak / gamma``.
 
     :func:`~avis_design.synthesis.hinfinity.hinfsyn` (gamma bisection): ``gamma`` is the exact
-    norm of its closed loop (``hinf_norm``), re-checked here by a frequency sweep of the
+    norm of its closed loop (SLICOT ``ab13dd``), re-checked here by a frequency sweep of the
     standard LFT formula (must not exceed it by more than 1e-6 relative); ``gamma_lower``:
     the bracket's infeasible end, a lower bound on every stabilising controller's norm, so
     ``peak >= gamma_lower`` must hold (``consistent``).  ``ratio = peak / gamma``.
