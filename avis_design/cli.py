@@ -196,6 +196,10 @@ def _echo_designs(rig, kinds) -> None:
         source = designs.design_source(rig, kind)
         tag = "[generic] " if source == "generic" else ""
         click.echo(f"  {kind:14s} {tag}{designs.summary(rig, kind)}")
+        reason = designs.applicability(rig, kind)
+        if reason:
+            click.echo(f"  {'':14s} not applicable: {reason}")
+            continue
         opts = [f"{name}={default!r}" for name, default in designs.design_options(rig, kind).items()
                 if name != "model"]  # model: a programmatic hook, not a CLI option
         if opts:

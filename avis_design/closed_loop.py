@@ -88,6 +88,9 @@ def close_loop(plant: control.StateSpace, controllers: Sequence[Controller], *, 
 STABILITY_RTOL = 1e-9
 #: closed-loop poles less damped than this are reported (a warning, not a verdict)
 ZETA_FLOOR = 0.01
+#: a stable loop whose stability margin is below this fraction of the passive reference's slowest
+#: rate (smallest nonzero |p|) has a "marginal" relative margin (:class:`PoleSummary`)
+MARGIN_RTOL = 1e-4
 
 
 @dataclass(frozen=True)
@@ -102,7 +105,21 @@ class PoleSummary:
     tolerance reported in 1/s through ``s = log(z) / dt``.  ``stable`` is ``verdict == "stable"``.
     ``stability_margin`` is ``-max Re(p)`` in 1/s (discrete: of ``log(z)/dt``).
     ``warnings``: marginal poles, poles with ``zeta < ZETA_FLOOR`` and, when built with a
-    passive reference, poles less damped than the least-damped passive pole.
+    passive reference, poles less damped than the least-damped passive pole, and a marginal
+    relative margin.
+
+    Relative margin (only with a passive reference, e.g. the open-loop rig): ``scale`` is the
+    passive system's slowest rate, the smallest ``|p|`` (1/s) of its poles off the origin
+    (``|p|`` above the pole's rounding tolerance: rigid-body poles at 0 do not count), and
+    ``relative_margin = stability_margin / scale``.  ``margin_verdict`` is "marginal" for a
+    stable loop with ``relative_margin < MARGIN_RTOL`` (1e-4), "clear" for a stable loop above
+    it, "" without a reference or for a loop that is not stable.  The tolerance: a rig
+    parameter stated to four significant digits is rounded by up to 5e-5..5e-4 of its value
+    (rig files state three or four), and a relative change of that size in the plant's rates
+    moves even a well-conditioned pole by about that fraction of its rate; a margin below
+    1e-4 of the slowest passive rate is not established by the model (its sign could flip
+    within the precision of the data).  A marginal relative margin is reported (verdict line,
+    warning), not refused: ``stable`` and ``verdict`` keep their rounding meaning.
     """
 
     poles: np.ndarray
@@ -113,6 +130,20 @@ class PoleSummary:
     verdict: str = ""
     tolerance: np.ndarray | None = None  # per pole, 1/s
     warnings: tuple[str, ...] = ()
+    scale: float = float("nan")  # 1/s, the passive reference's slowest rate (NaN without one)
+    relative_margin: float = float("nan")  # stability_margin / scale
+    margin_verdict: str = ""  # "clear", "marginal" or "" (see the class docstring)
+
+    def verdict_line(self) -> str:
+        """``stable (margin 0.007 1/s, 0.00075 of the slowest passive rate 9.36 1/s)``, with
+        "; relative margin marginal (< 1e-4)" when it is."""
+        text = f"{self.verdict} (margin {self.stability_margin:.4g} 1/s"
+        if np.isfinite(self.relative_margin):
+            text += f", {self.relative_margin:.2g} of the slowest passive rate {self.scale:.4g} 1/s"
+        text += ")"
+        if self.margin_verdict == "marginal":
+            text += f"; relative margin marginal (< {MARGIN_RTOL:g})"
+        return text
 
     def table(self) -> str:
         rows = ["   f [Hz]     zeta      Re(p) [1/s]"]
@@ -126,8 +157,10 @@ class PoleSummary:
         return "\n".join(rows)
 
     def with_reference(self, passive: "PoleSummary", zeta_floor: float = ZETA_FLOOR) -> "PoleSummary":
-        """A copy whose warnings also compare the damping with the ``passive`` poles."""
-        return dataclasses.replace(self, warnings=_warnings(self, passive, zeta_floor))
+        """A copy whose warnings also compare the damping with the ``passive`` poles, with the
+        relative margin against them (class docstring)."""
+        out = dataclasses.replace(self, **_relative_margin(self, passive))
+        return dataclasses.replace(out, warnings=_warnings(out, passive, zeta_floor))
 
 
 def _eig_tolerance(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -181,7 +214,33 @@ def pole_summary(sys, *, passive: PoleSummary | None = None, zeta_floor: float =
         verdict = "stable"
     margin = float(-np.max(s.real)) if s.size else np.inf
     out = PoleSummary(s, w / (2 * np.pi), zeta, verdict == "stable", margin, verdict, tol)
+    out = dataclasses.replace(out, **_relative_margin(out, passive))
     return dataclasses.replace(out, warnings=_warnings(out, passive, zeta_floor))
+
+
+def passive_scale(passive: PoleSummary) -> float:
+    """Slowest rate of ``passive`` (1/s): the smallest ``|p|`` of its poles that are not at the
+    origin within their rounding tolerance; NaN if there is none."""
+    p = np.asarray(passive.poles, dtype=complex)
+    tol = passive.tolerance if passive.tolerance is not None and passive.tolerance.size == p.size \
+        else np.zeros(p.size)
+    mag = np.abs(p)
+    keep = np.isfinite(mag) & (mag > tol)
+    return float(np.min(mag[keep])) if np.any(keep) else float("nan")
+
+
+def _relative_margin(ps: PoleSummary, passive: PoleSummary | None) -> dict:
+    """``scale``, ``relative_margin`` and ``margin_verdict`` of ``ps`` against ``passive``."""
+    if passive is None:
+        return {"scale": float("nan"), "relative_margin": float("nan"), "margin_verdict": ""}
+    scale = passive_scale(passive)
+    rel = ps.stability_margin / scale if np.isfinite(scale) and scale > 0 else float("nan")
+    verdict = ""
+    if ps.verdict == "stable" and np.isfinite(rel):
+        verdict = "marginal" if rel < MARGIN_RTOL else "clear"
+    elif ps.verdict == "stable" and ps.stability_margin == np.inf:
+        verdict = "clear"
+    return {"scale": scale, "relative_margin": float(rel), "margin_verdict": verdict}
 
 
 def _warnings(ps: PoleSummary, passive: PoleSummary | None, zeta_floor: float) -> tuple[str, ...]:
@@ -193,6 +252,11 @@ def _warnings(ps: PoleSummary, passive: PoleSummary | None, zeta_floor: float) -
         out.append(f"{int(np.sum(boundary))} pole(s) on the stability boundary within rounding "
                    f"(|Re p| <= {float(np.max(ps.tolerance[boundary])):.3g} 1/s), e.g. "
                    + ", ".join(f"{q:.4g}" for q in on[:3]) + ": marginal, not asymptotically stable")
+    if ps.margin_verdict == "marginal":
+        slow = ps.poles[(ps.poles.imag >= 0) & (-ps.poles.real < MARGIN_RTOL * ps.scale)]
+        out.append(f"stable by {ps.stability_margin:.3g} 1/s only, {ps.relative_margin:.2g} of the slowest passive "
+                   f"rate {ps.scale:.4g} 1/s (< {MARGIN_RTOL:g}): relative margin marginal, e.g. pole(s) "
+                   + ", ".join(f"{q:.4g}" for q in slow[:3]))
     upper = (ps.poles.imag >= 0) & ~boundary & (ps.frequencies_hz > 0)
     low = upper & (ps.damping < zeta_floor)
     if np.any(low):

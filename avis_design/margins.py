@@ -309,7 +309,7 @@ def _classical_margins_sampled(L: control.FrequencyResponseData) -> ClassicalMar
     if L.ninputs != 1 or L.noutputs != 1:
         raise _v.InputError(f"L: classical_margins needs a SISO loop, got {L.noutputs}x{L.ninputs}", "L")
     w = _v.frequencies(np.asarray(L.omega, float), "L.omega", min_points=2)
-    v = np.asarray(L.frdata if hasattr(L, "frdata") else L.fresp, complex).reshape(-1)
+    v = np.asarray(L.frdata, complex).reshape(-1)
     if not np.all(np.isfinite(v)):
         raise _v.InputError("L: the frequency response has non-finite values", "L")
     pcs = []

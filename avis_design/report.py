@@ -15,7 +15,10 @@ every figure embedded as a base64 PNG (the PNGs are also written next to it, in
 5. Bode plot per loop: the loop gain broken at each actuator with the other loops closed,
    ``L_i = 1/S_i - 1`` with ``S_i`` the closed-loop map ``ff_u_i -> u_i`` (negative-
    feedback convention; :func:`loop_gains`, computed by :mod:`avis_design.margins` like the
-   margins and the design figures), with crossover and phase margin read from the grid;
+   margins and the design figures), with crossover and phase margin read from the grid; the
+   closed-loop verdict with its relative margin (:class:`avis_design.closed_loop.PoleSummary`);
+   the disk margins (:func:`disk_margin_section`): loop at a time, all actuators at once and
+   every actuator and controller input at once (:mod:`avis_design.design_margins`);
 6. time responses: step of each actuator force to the coordinates, open and closed loop;
 7. exported files with their sha256 (and the controller file's payload checksum);
 8. with ``frf=`` (a ``MeasuredFRF``, a ``control.FrequencyResponseData`` with named channels,
@@ -48,7 +51,8 @@ import numpy as np
 from avis_design import rigs as _rigs
 from avis_design.atomic import atomic_write
 
-__all__ = ["build_report", "report_command", "loop_gains", "measurement_section", "load_frf"]
+__all__ = ["build_report", "report_command", "loop_gains", "measurement_section", "load_frf", "disk_margin_section",
+           "disk_margin_rows"]
 
 #: channels overlaid in the measurement figure (all are in its table)
 MAX_OVERLAY_CHANNELS = 6
@@ -192,6 +196,52 @@ def _crossover(f: np.ndarray, L: np.ndarray) -> tuple[float, float]:
     ph = float(np.interp(x, [lf_a, lf_b], [phase[i], phase[i + 1]]))
     pm = ((ph + 180.0) + 180.0) % 360.0 - 180.0
     return fc, pm
+
+
+def disk_margin_rows(margins) -> list[tuple]:
+    """Rows ``(what, channels, alpha, destabilising alpha, gain low, gain high, phase [deg])`` of
+    a :class:`~avis_design.design_margins.DesignMargins`: the loop-at-a-time disk margin per
+    actuator, the sigma margin and (several actuators) the multiloop disk margin at the plant
+    input, and the simultaneous input/output disk margin (NaN where a column does not apply;
+    a "not available" row with the reason when the input/output margin is missing)."""
+    nan = float("nan")
+    lm = margins.loops
+    rows = [("loop at a time", a, d.alpha, d.alpha, d.gain_interval[0], d.gain_interval[1], d.phase_margin_deg)
+            for a, d in zip(lm.actuators, lm.disk)]
+    s = lm.sigma
+    rows.append(("all actuators at once: sigma_min(I + L) (actuator units)", ", ".join(lm.actuators), s.beta, nan,
+                 s.gain_interval[0], s.gain_interval[1], s.phase_margin_deg))
+    if lm.multiloop is not None:
+        m = lm.multiloop
+        rows.append(("all actuators at once: multiloop disk margin (D-scaled)", ", ".join(lm.actuators), m.alpha, nan,
+                     m.gain_interval[0], m.gain_interval[1], m.phase_margin_deg))
+    io = margins.io
+    chans = ", ".join([*margins.actuators, *margins.outputs])
+    if io is None:
+        rows.append((f"inputs and outputs at once: not available ({margins.io_note})", chans, nan, nan, nan, nan, nan))
+    else:
+        rows.append(("inputs and outputs at once: disk margin", chans, io.alpha, io.alpha_upper,
+                     io.gain_interval[0], io.gain_interval[1], io.phase_margin_deg))
+    return rows
+
+
+def disk_margin_section(model, controller) -> str:
+    """HTML of the disk margins of ``controller`` on ``model``
+    (:func:`avis_design.design_margins.design_margins`, balanced disks, sigma = 0): table
+    class ``disk-margins``, rows of :func:`disk_margin_rows`; a line for a feedforward
+    controller (no loop through the plant)."""
+    from avis_design.design_margins import design_margins
+
+    margins = design_margins(model, controller)
+    if margins is None:
+        return "<p>Disk margins: feedforward controller, no loop through the plant.</p>"
+    return ("<p>Disk margins (balanced disk, sigma = 0: every perturbation f in D(alpha) keeps the loop stable; "
+            "gain range and phase +- that it guarantees). The input/output margin perturbs every actuator and "
+            "every controller input at once; its alpha is guaranteed, the destabilising alpha is the size of a "
+            "perturbation that reaches the stability boundary.</p>"
+            + _table(["perturbed", "channels", "alpha", "destabilising alpha", "gain low", "gain high",
+                      "phase [deg]"], disk_margin_rows(margins), [False, False, True, True, True, True, True],
+                     cls="disk-margins"))
 
 
 def mu_section(mu: dict, figs: "_Figures") -> str:
@@ -361,7 +411,7 @@ def build_report(rig, controller: str | None = None, out_dir=".", *, fs_hz: floa
 
     from avis_design import designs
     from avis_design.analysis import controllability, observability
-    from avis_design.closed_loop import close_loop, pole_summary
+    from avis_design.closed_loop import MARGIN_RTOL, close_loop, pole_summary
     from avis_design.frequency import floor_pairs, frequency_curves
 
     t0 = time.perf_counter()
@@ -511,14 +561,20 @@ def build_report(rig, controller: str | None = None, out_dir=".", *, fs_hz: floa
         axes[1, 0].set_ylabel("phase L [deg]")
         _finish(fig)
         cl = close_loop(plant, ctrls)
-        ps = pole_summary(cl)
+        ps = pole_summary(cl, passive=result.open_loop)
+        rel = ""
+        if ps.margin_verdict:
+            rel = (f", {ps.relative_margin:.2g} of the slowest passive rate {ps.scale:.4g} 1/s: relative margin "
+                   f'<b class="{"bad" if ps.margin_verdict == "marginal" else "ok"}">{ps.margin_verdict}</b> '
+                   f"(marginal below {MARGIN_RTOL:g})")
         sections.append('<section id="bode"><h2>Sensitivity and Bode plots per loop</h2>'
                         "<p>Loop gain broken at each actuator with the other loops closed (L = 1/S - 1), "
                         "and that loop's sensitivity S; 1/max|S| is the distance of L to -1.</p>"
                         + _table(["actuator", "crossover [Hz]", "phase margin [deg]", "max |L|", "max |S|"], lrows,
                                  [False, True, True, True, True], cls="loops")
                         + f'<p>closed loop stable: <b class="{"ok" if ps.stable else "bad"}">{ps.stable}</b>, '
-                          f"stability margin {ps.stability_margin:.4g} 1/s</p>"
+                          f"stability margin {ps.stability_margin:.4g} 1/s{rel}</p>"
+                        + (disk_margin_section(model, result.controller) if ps.stable else "")
                         + figs.add(fig, "bode_loops", "Bode plots per loop")
                         + f"<pre>{_esc(result.report())}</pre></section>")
 

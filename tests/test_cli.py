@@ -706,3 +706,12 @@ def test_identify_command_on_a_spread_bound_exits_1_and_writes_nothing(run, tmp_
     res = run("identify", str(PLANAR), "--frf", str(data), "--param", "k_z", "-o", str(out), "--no-bounds", "--force")
     assert res.exit_code == 0 and "warning" not in res.output, res.output
     assert rigs.load(out).values["k_z"] == pytest.approx(3.6e3, rel=1e-8)
+
+
+def test_designs_marks_kinds_that_do_not_apply(run):
+    """An accelerometer-only rig: skyhook and pid are listed with the reason the design itself gives."""
+    res = run("designs", str(STRANGER / "microscope.toml"))
+    assert res.exit_code == 0, res.output
+    sky = res.output.split("  skyhook")[1].split("\n  pid")[0]
+    assert "not applicable:" in sky and "velocity sensor" in sky
+    assert "not applicable" not in res.output.split("  hinf")[1].split("\n  mu")[0]

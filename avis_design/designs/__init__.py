@@ -8,7 +8,9 @@ Where a design comes from, in the order a lookup tries them:
    configurations of generic kinds, e.g.
    ``[designs.quiet]`` ``kind = "hinf"`` ``options = { bandwidth_hz = 30 }``;
 3. **generic**: registered for every rig with :func:`~.base.register_generic`; they
-   raise :class:`~.base.DesignNotApplicable` where the rig lacks what they need.
+   raise :class:`~.base.DesignNotApplicable` where the rig lacks what they need, and
+   :func:`applicability` asks the check they were registered with (the same refusals,
+   before any design work) why one would not run on a rig.
 
 Designs from outside the package are registered by the entry points of group
 :data:`ENTRY_POINT_GROUP` (``avis_design.designs``): each names a module (importing it
@@ -36,13 +38,13 @@ import types
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from avis_design.designs.base import (GENERIC, REGISTRY, DesignNotApplicable, DesignResult, register,
+from avis_design.designs.base import (CHECKS, GENERIC, REGISTRY, DesignNotApplicable, DesignResult, register,
                                       register_generic)
 
 __all__ = ["DesignResult", "register", "register_generic", "DesignNotApplicable", "DesignPluginError", "design",
            "available", "generic_kinds", "REGISTRY", "GENERIC", "design_function", "design_options",
            "design_source", "summary", "parse_options", "sample_rate_hz", "rig_designs", "ConfiguredDesign",
-           "load_plugins", "ENTRY_POINT_GROUP", "DEFAULT_SAMPLE_RATE_HZ"]
+           "load_plugins", "ENTRY_POINT_GROUP", "DEFAULT_SAMPLE_RATE_HZ", "applicability", "CHECKS"]
 
 DEFAULT_SAMPLE_RATE_HZ = 10_000.0  # for designs that run continuous-time and state no rate of their own
 ENTRY_POINT_GROUP = "avis_design.designs"
@@ -296,6 +298,40 @@ def summary(rig, controller: str) -> str:
         head = (inspect.getdoc(fn.generic) or "").split("\n")[0]
         return f"[rig file] {fn.kind}" + (f" with {opts}" if opts else "") + (f": {head}" if head else "")
     return (inspect.getdoc(fn) or "").split("\n")[0]
+
+
+def applicability(rig, controller: str, **options) -> str | None:
+    """Why design ``controller`` cannot run on ``rig`` (the :class:`DesignNotApplicable`
+    message of its check), or None as far as the check tells.
+
+    A generic design (and a rig-file design of a generic kind, with the file's options under
+    ``options``) is asked through the check it was registered with
+    (:func:`~.base.register_generic`, :data:`CHECKS`): the refusals the design itself raises
+    before any design work, so a design listed without a reason may still be refused by a
+    check that needs the design (e.g. ``mu``'s exact-LFT test of the spreads).  A rig's own
+    designs and generic designs without a check: None.  ``rig``: a loaded
+    :class:`~avis_design.rigs.Rig` or a built-in rig id.  Errors other than
+    DesignNotApplicable (bad options, a bad rig file) propagate.
+    """
+    fn = design_function(rig, controller)
+    if isinstance(fn, ConfiguredDesign):
+        kind, options = fn.kind, {**fn.options, **options}
+    elif design_source(rig, controller) == "generic":
+        kind = controller
+    else:
+        return None
+    check = CHECKS.get(kind)
+    if check is None:
+        return None
+    if isinstance(rig, str):
+        from avis_design import rigs
+
+        rig = rigs.load(rig)
+    try:
+        check(rig, **options)
+    except DesignNotApplicable as exc:
+        return str(exc)
+    return None
 
 
 def _type_problem(param: inspect.Parameter | None, value) -> str | None:

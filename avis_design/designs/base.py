@@ -20,6 +20,9 @@ from avis_design.controller import Controller
 REGISTRY: dict[str, dict[str, Callable]] = {}
 #: designs that work on any rig from its declared actuators and sensors: {kind: fn}
 GENERIC: dict[str, Callable] = {}
+#: applicability checks of the generic designs: {kind: check(rig, **options)}, raising
+#: :class:`DesignNotApplicable` with the reason (the checks the design itself raises on)
+CHECKS: dict[str, Callable] = {}
 
 
 def register(rig_id: str, kind: str):
@@ -35,18 +38,24 @@ def register(rig_id: str, kind: str):
     return deco
 
 
-def register_generic(kind: str):
+def register_generic(kind: str, *, check: Callable | None = None):
     """Decorator: register ``fn(rig, **options) -> DesignResult`` as design ``kind`` of every rig.
 
     A generic design reads only what the rig declares (actuators, sensors, modes, spreads)
     and raises :class:`DesignNotApplicable` with the reason where it cannot apply.  A rig's
-    own design of the same kind takes precedence.
+    own design of the same kind takes precedence.  ``check(rig, **options)``: the part of
+    the design's refusals that needs no design work, the very function the design calls
+    (one rule), raising :class:`DesignNotApplicable`; it takes the design's options (and
+    ignores those it does not use) and is what the design listings ask
+    (:data:`CHECKS`, :func:`avis_design.designs.applicability`).
     """
 
     def deco(fn):
         if kind in GENERIC and GENERIC[kind] is not fn:
             raise ValueError(f"generic design '{kind}' is registered twice")
         GENERIC[kind] = fn
+        if check is not None:
+            CHECKS[kind] = check
         return fn
 
     return deco
@@ -110,6 +119,12 @@ class DesignResult:
         if self.open_loop is not None and self.closed_loop is not None and hasattr(self.closed_loop, "with_reference"):
             self.closed_loop = self.closed_loop.with_reference(self.open_loop)
 
+    def _verdict_line(self) -> str:
+        cl = self.closed_loop
+        if hasattr(cl, "verdict_line"):
+            return cl.verdict_line()
+        return f"{cl.verdict} (margin {cl.stability_margin:.4g} 1/s)"
+
     def report(self) -> str:
         lines = [f"design: {self.controller.kind} on {self.rig}",
                  f"  controller: {self.controller.sys.nstates} states, inputs {self.controller.input_names}, "
@@ -117,6 +132,6 @@ class DesignResult:
                  "  figures:"]
         lines += [f"    {k}: {v:.6g}" if isinstance(v, float) else f"    {k}: {v}" for k, v in self.figures.items()]
         lines += ["  open-loop poles:", self.open_loop.table(),
-                  f"  closed loop: {self.closed_loop.verdict} (margin {self.closed_loop.stability_margin:.4g} 1/s)",
+                  f"  closed loop: {self._verdict_line()}",
                   "  closed-loop poles:", self.closed_loop.table()]
         return "\n".join(lines)

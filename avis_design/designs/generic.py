@@ -59,7 +59,8 @@ from avis_design.frequency import loop_response
 __all__ = ["Declared", "declared", "mode_names", "modal_damping_closed_loop", "HinfSpec", "hinf_design",
            "hinf_spec_plant", "integrated_acceleration_plant", "sensor_static_gains", "peaks",
            "static_compliance_scales", "verify_gamma", "generic_skyhook", "generic_pid",
-           "generic_hinf", "generic_hinf_spec", "generic_mu", "spread_ranges"]
+           "generic_hinf", "generic_hinf_spec", "generic_mu", "spread_ranges", "skyhook_check", "pid_check",
+           "hinf_check", "mu_check"]
 
 
 # ----------------------------------------------------------------------------- what the rig declares
@@ -298,35 +299,13 @@ def _without_velocity_hint(dec: Declared, design: str = "skyhook") -> str:
 
 
 # ----------------------------------------------------------------------------- skyhook
-@register_generic("skyhook")
-def generic_skyhook(rig, *, zeta: float = 0.5, collocation_min: float = 0.95, min_participation: float = 0.5,
-                    actuators: Sequence[str] | None = None, sensors: Sequence[str] | None = None) -> DesignResult:
-    """Collocated skyhook: velocity feedback on actuator/sensor pairs, modal damping ``zeta``.
+def _skyhook_pairs(rig, dec: Declared, collocation_min: float):
+    """The collocated actuator/velocity-sensor pairs of ``skyhook`` (its docstring):
+    ``(sensor names, sensor rows C, cos matrix, [(sensor i, actuator j)])``; raises
+    :class:`DesignNotApplicable` without a velocity sensor or a pair with
+    ``|cos| >= collocation_min``."""
+    from scipy.optimize import linear_sum_assignment
 
-    Pairing: ``cos_ij = c_i M^-1 b_j / (|c_i|_{M^-1} |b_j|_{M^-1})`` for velocity sensor row
-    ``c_i`` (m/s per q') and actuator column ``b_j`` (N or N m per actuator unit); an
-    assignment maximises ``|cos|`` and keeps pairs with ``|cos| >= collocation_min`` (1: the
-    sensor measures exactly the velocity the actuator does work on).  Law:
-    ``u_j = -g_k sign(cos_k) y_i`` (actuator units per sensor unit), which adds the damping
-    ``sum_k g_k sign_k b_j c_i`` (symmetric positive semi-definite when exactly collocated).
-    Targeted modes: up to rank(B of the pairs) modes with the largest share (at least
-    ``min_participation``) in the span the paired actuators push.  Gains ``g >= 0``: first
-    the targeted block of ``Phi^T (D + D_a) Phi`` fitted to ``diag(2 zeta w)`` (non-negative
-    least squares, in zeta units), then refined by least squares on the closed-loop damping
-    of the pole most like each targeted mode (:func:`_modal_zeta`).  A decentralised
-    damper cannot always reach ``zeta`` on every mode (the geometry fixes the ratios, and a
-    stiff damper pins its point): ``targeted_zeta_range`` gives what was reached.  The
-    figures give the decoupled (diagonal) estimate and the closed-loop modal damping per
-    mode and name the modes left alone.
-    """
-    from scipy.optimize import least_squares, linear_sum_assignment, nnls
-
-    if not 0 < zeta < 2:
-        raise ValueError(f"skyhook: zeta must be in (0, 2), got {zeta}")
-    if not 0 < collocation_min <= 1 or not 0 < min_participation <= 1:
-        raise ValueError(f"skyhook: collocation_min and min_participation must be in (0, 1], got "
-                         f"{collocation_min}, {min_participation}")
-    dec = declared(rig, actuators, sensors)
     if not dec.velocity:
         raise DesignNotApplicable(
             f"rig '{rig.id}' declares no velocity sensor (measurements {list(dec.measurements)}); skyhook needs a "
@@ -347,6 +326,46 @@ def generic_skyhook(rig, *, zeta: float = 0.5, collocation_min: float = 0.95, mi
             f"rig '{rig.id}': no actuator has a collocated velocity sensor (best pair {dec.actuators[j]}/{names[i]} "
             f"with |cos| = {abs(cos[i, j]):.3g} < collocation_min {collocation_min}); put a velocity sensor along "
             "an actuator, lower collocation_min (non-collocated loops may destabilise), or try 'pid' or 'hinf'")
+    return names, C, cos, pairs
+
+
+def skyhook_check(rig, *, collocation_min: float = 0.95, actuators: Sequence[str] | None = None,
+                  sensors: Sequence[str] | None = None, **_options) -> None:
+    """The applicability check of ``skyhook`` (what it refuses before any gain is computed:
+    no velocity sensor, no collocated pair); raises :class:`DesignNotApplicable`."""
+    _skyhook_pairs(rig, declared(rig, actuators, sensors), collocation_min)
+
+
+@register_generic("skyhook", check=skyhook_check)
+def generic_skyhook(rig, *, zeta: float = 0.5, collocation_min: float = 0.95, min_participation: float = 0.5,
+                    actuators: Sequence[str] | None = None, sensors: Sequence[str] | None = None) -> DesignResult:
+    """Collocated skyhook: velocity feedback on actuator/sensor pairs, modal damping ``zeta``.
+
+    Pairing: ``cos_ij = c_i M^-1 b_j / (|c_i|_{M^-1} |b_j|_{M^-1})`` for velocity sensor row
+    ``c_i`` (m/s per q') and actuator column ``b_j`` (N or N m per actuator unit); an
+    assignment maximises ``|cos|`` and keeps pairs with ``|cos| >= collocation_min`` (1: the
+    sensor measures exactly the velocity the actuator does work on).  Law:
+    ``u_j = -g_k sign(cos_k) y_i`` (actuator units per sensor unit), which adds the damping
+    ``sum_k g_k sign_k b_j c_i`` (symmetric positive semi-definite when exactly collocated).
+    Targeted modes: up to rank(B of the pairs) modes with the largest share (at least
+    ``min_participation``) in the span the paired actuators push.  Gains ``g >= 0``: first
+    the targeted block of ``Phi^T (D + D_a) Phi`` fitted to ``diag(2 zeta w)`` (non-negative
+    least squares, in zeta units), then refined by least squares on the closed-loop damping
+    of the pole most like each targeted mode (:func:`_modal_zeta`).  A decentralised
+    damper cannot always reach ``zeta`` on every mode (the geometry fixes the ratios, and a
+    stiff damper pins its point): ``targeted_zeta_range`` gives what was reached.  The
+    figures give the decoupled (diagonal) estimate and the closed-loop modal damping per
+    mode and name the modes left alone.
+    """
+    from scipy.optimize import least_squares, nnls
+
+    if not 0 < zeta < 2:
+        raise ValueError(f"skyhook: zeta must be in (0, 2), got {zeta}")
+    if not 0 < collocation_min <= 1 or not 0 < min_participation <= 1:
+        raise ValueError(f"skyhook: collocation_min and min_participation must be in (0, 1], got "
+                         f"{collocation_min}, {min_participation}")
+    dec = declared(rig, actuators, sensors)
+    names, C, cos, pairs = _skyhook_pairs(rig, dec, collocation_min)
     Bp = dec.B[:, [j for _, j in pairs]]
     modes = mode_names(dec)
     part = _fraction(dec, Bp)
@@ -424,7 +443,52 @@ def generic_skyhook(rig, *, zeta: float = 0.5, collocation_min: float = 0.95, mi
 
 
 # ----------------------------------------------------------------------------- pid
-@register_generic("pid")
+def _pid_modes(rig, dec: Declared, position_fc_hz: float | None, min_participation: float):
+    """The sensor groups and the controlled modes of ``pid`` (the mode selection of its
+    docstring): ``(groups, actuated shares, sensed shares, sorted mode indices)``; raises
+    :class:`DesignNotApplicable` without the sensors the loops need or without a mode both
+    driven and seen."""
+    if not dec.velocity and position_fc_hz is None:
+        raise DesignNotApplicable(
+            f"rig '{rig.id}' declares no velocity sensor (measurements {list(dec.measurements)}): the modal "
+            f"velocity loops need one; " + (f"give position_fc_hz for a position PID per mode on the position "
+                                            f"sensors {list(dec.position)}, or " if dec.position else "")
+            + f"try {_without_velocity_hint(dec, 'pid')}")
+    if position_fc_hz is not None and not dec.position:
+        raise DesignNotApplicable(f"rig '{rig.id}' declares no position sensor (measurements "
+                                  f"{list(dec.measurements)}): drop position_fc_hz for velocity loops only")
+    groups = [g for g in (dec.velocity, dec.position if position_fc_hz is not None else {}) if g]
+    act_share = _fraction(dec, dec.B)
+    sen_share = np.min([_fraction(dec, np.array(list(g.values())).T) for g in groups], axis=0)
+    score = np.minimum(act_share, sen_share)
+    modes = mode_names(dec)
+    w = np.sqrt(np.clip(dec.w2, 0.0, None))
+    S: list[int] = []
+    for i in np.argsort(-score, kind="stable"):
+        if score[i] < min_participation or w[i] <= 0:
+            continue
+        trial = S + [int(i)]
+        if _independent(dec.Phi[:, trial].T @ dec.B) and all(
+                _independent((np.array(list(g.values())) @ dec.Phi[:, trial]).T) for g in groups):
+            S = trial
+    if not S:
+        k = int(np.argmax(score))
+        raise DesignNotApplicable(
+            f"rig '{rig.id}': no mode is both driven by the actuators and seen by the sensors with a share >= "
+            f"min_participation {min_participation} (best {_label(modes[k])}: actuated {act_share[k]:.3g}, sensed "
+            f"{sen_share[k]:.3g}); add actuators/sensors along the modes, lower min_participation, or try 'hinf'")
+    S.sort()
+    return groups, act_share, sen_share, S
+
+
+def pid_check(rig, *, position_fc_hz: float | None = None, min_participation: float = 0.5,
+              actuators: Sequence[str] | None = None, sensors: Sequence[str] | None = None, **_options) -> None:
+    """The applicability check of ``pid`` (what it refuses before any loop is tuned: the
+    sensors its loops need, a mode both driven and seen); raises :class:`DesignNotApplicable`."""
+    _pid_modes(rig, declared(rig, actuators, sensors), position_fc_hz, min_participation)
+
+
+@register_generic("pid", check=pid_check)
 def generic_pid(rig, *, zeta: float = 0.7, position_fc_hz: float | None = None, position_pm_deg: float = 50.0,
                 min_participation: float = 0.5, actuators: Sequence[str] | None = None,
                 sensors: Sequence[str] | None = None, tune: str | None = None,
@@ -462,36 +526,9 @@ def generic_pid(rig, *, zeta: float = 0.7, position_fc_hz: float | None = None, 
     if not 0 < min_participation <= 1:
         raise ValueError(f"pid: min_participation must be in (0, 1], got {min_participation}")
     dec = declared(rig, actuators, sensors)
-    if not dec.velocity and position_fc_hz is None:
-        raise DesignNotApplicable(
-            f"rig '{rig.id}' declares no velocity sensor (measurements {list(dec.measurements)}): the modal "
-            f"velocity loops need one; " + (f"give position_fc_hz for a position PID per mode on the position "
-                                            f"sensors {list(dec.position)}, or " if dec.position else "")
-            + f"try {_without_velocity_hint(dec, 'pid')}")
-    if position_fc_hz is not None and not dec.position:
-        raise DesignNotApplicable(f"rig '{rig.id}' declares no position sensor (measurements "
-                                  f"{list(dec.measurements)}): drop position_fc_hz for velocity loops only")
-    groups = [g for g in (dec.velocity, dec.position if position_fc_hz is not None else {}) if g]
-    act_share = _fraction(dec, dec.B)
-    sen_share = np.min([_fraction(dec, np.array(list(g.values())).T) for g in groups], axis=0)
-    score = np.minimum(act_share, sen_share)
+    groups, act_share, sen_share, S = _pid_modes(rig, dec, position_fc_hz, min_participation)
     modes = mode_names(dec)
     w = np.sqrt(np.clip(dec.w2, 0.0, None))
-    S: list[int] = []
-    for i in np.argsort(-score, kind="stable"):
-        if score[i] < min_participation or w[i] <= 0:
-            continue
-        trial = S + [int(i)]
-        if _independent(dec.Phi[:, trial].T @ dec.B) and all(
-                _independent((np.array(list(g.values())) @ dec.Phi[:, trial]).T) for g in groups):
-            S = trial
-    if not S:
-        k = int(np.argmax(score))
-        raise DesignNotApplicable(
-            f"rig '{rig.id}': no mode is both driven by the actuators and seen by the sensors with a share >= "
-            f"min_participation {min_participation} (best {_label(modes[k])}: actuated {act_share[k]:.3g}, sensed "
-            f"{sen_share[k]:.3g}); add actuators/sensors along the modes, lower min_participation, or try 'hinf'")
-    S.sort()
     alone = [i for i in range(dec.n) if i not in S]
     extra = []
     for i in alone:  # hold still what the actuators can without losing rank
@@ -931,8 +968,8 @@ def _multiloop_alpha(lm) -> float:
 def hinf_design(rig, model, spec: HinfSpec, kind: str = "hinf") -> DesignResult:
     """The one H-infinity body: plant, gamma iteration, independent checks, figures.
 
-    :func:`~avis_design.synthesis.hinfsyn` bisects gamma (its result's norm recomputed by the
-    Hamiltonian iteration of :func:`~avis_design.synthesis.hinf_norm`); with
+    :func:`~avis_design.synthesis.hinfsyn` bisects gamma (its result's norm recomputed by
+    SLICOT ``AB13DD``, a frequency-domain level-set iteration independent of the Riccati synthesis); with
     ``gamma_relax > 1`` the central controller at ``gamma_relax`` times the optimal bracket's
     upper end is used instead (norm recomputed again).  :func:`verify_gamma` then checks the
     returned norm by a frequency sweep, and the physical loop (rig plant, controller wired by
@@ -1126,7 +1163,18 @@ def generic_hinf_spec(rig, *, transmissibility_bound: float = 2.0, bandwidth_hz:
                              "performance_left_out": [c for c in model.coordinates if c not in payload]})
 
 
-@register_generic("hinf")
+def hinf_check(rig, *, transmissibility_bound: float = 2.0, bandwidth_hz: float | None = None,
+               sensor_noise_rel: float = 1e-3, effort_limit_rel: float = 5.0,
+               force_disturbance_rel: float | None = 0.1, actuators: Sequence[str] | None = None,
+               sensors: Sequence[str] | None = None, **_options) -> None:
+    """The applicability check of ``hinf``: its specification, :func:`generic_hinf_spec`, which
+    raises :class:`DesignNotApplicable` for what the synthesis cannot be set up on."""
+    generic_hinf_spec(rig, transmissibility_bound=transmissibility_bound, bandwidth_hz=bandwidth_hz,
+                      sensor_noise_rel=sensor_noise_rel, effort_limit_rel=effort_limit_rel,
+                      force_disturbance_rel=force_disturbance_rel, actuators=actuators, sensors=sensors)
+
+
+@register_generic("hinf", check=hinf_check)
 def generic_hinf(rig, *, transmissibility_bound: float = 2.0, bandwidth_hz: float | None = None,
                  sensor_noise_rel: float = 1e-3, effort_limit_rel: float = 5.0,
                  force_disturbance_rel: float | None = 0.1, gamma_relax: float = 1.0, gamma_tol: float = 1e-3,
@@ -1164,7 +1212,7 @@ def generic_hinf(rig, *, transmissibility_bound: float = 2.0, bandwidth_hz: floa
     ``|q_c / u_j|`` relative to its static passive value (1 at DC for the passive rig).
 
     Then :func:`hinf_design`: gamma bisection, the controller's norm recomputed twice
-    (Hamiltonian iteration, frequency sweep), the physical loop checked by its poles.  A
+    (SLICOT AB13DD level-set iteration, frequency sweep), the physical loop checked by its poles.  A
     numerical failure of the synthesis raises
     :class:`~avis_design.synthesis.hinfinity.SynthesisError` (a design that failed, not a
     design that does not apply).
@@ -1245,7 +1293,53 @@ def _mu_analysis(loop, omega: np.ndarray, bound: float) -> dict:
     return {"rs": rs, "rp": rp, "mu_rs": float(np.max(rs.mu.upper)), "mu_rp": float(rp.peak_upper)}
 
 
-@register_generic("mu")
+def _mu_ranges(rig, normal_sigmas: float) -> dict:
+    """:func:`spread_ranges` of ``mu``; raises :class:`DesignNotApplicable` without a spread."""
+    ranges = spread_ranges(rig, normal_sigmas)
+    if not ranges:
+        raise DesignNotApplicable(f"rig '{rig.id}' gives no parameter a spread: mu needs the uncertainty; add "
+                                  "'spread = \"uniform:LO:HI\"' (with spread_source) to the rig file's uncertain "
+                                  "parameters, or use 'hinf'")
+    return ranges
+
+
+def _mu_needs_floor(rig, dec: Declared) -> None:
+    if not dec.model.floor_inputs:
+        raise DesignNotApplicable(f"rig '{rig.id}' has no floor inputs: the mu design bounds the transmissibility")
+
+
+def _mu_pair(rig, model, spec: HinfSpec, pair) -> tuple:
+    """The transmissibility pair of ``mu``: ``pair`` as given, else the first pair ending on a
+    coordinate the H-infinity design weights; raises :class:`DesignNotApplicable` if none does."""
+    if pair is None:  # the first axis the H-infinity design weights
+        pair = next((pq for pq in spec.pairs if pq[1] in spec.payload), None)
+        if pair is None:
+            usable = [(f, c) for f in model.floor_inputs for c in spec.payload]
+            raise DesignNotApplicable(
+                f"rig '{rig.id}': no transmissibility pair (floor input, coordinate) ends on a coordinate the "
+                f"H-infinity design weights ({list(spec.payload)}; pairs found: {list(spec.pairs)}); give "
+                f"pair=(floor input, coordinate), e.g. one of {usable}")
+    return tuple(pair)
+
+
+def mu_check(rig, *, transmissibility_bound: float = 2.0, bandwidth_hz: float | None = None,
+             sensor_noise_rel: float = 1e-3, effort_limit_rel: float = 5.0, force_disturbance_rel: float | None = 0.1,
+             normal_sigmas: float = 3.0, pair: tuple | None = None, actuators: Sequence[str] | None = None,
+             sensors: Sequence[str] | None = None, **_options) -> None:
+    """The applicability check of ``mu`` (what it refuses before any synthesis: no spread, no
+    floor input, the ``hinf`` specification's refusals, no transmissibility pair); the
+    refusals found only after the synthesis (spreads that are no exact LFT, a sampled box
+    that contradicts the bounds) are not checked here.  Raises :class:`DesignNotApplicable`."""
+    _mu_ranges(rig, normal_sigmas)
+    dec = declared(rig, actuators, sensors)
+    _mu_needs_floor(rig, dec)
+    spec = generic_hinf_spec(rig, transmissibility_bound=transmissibility_bound, bandwidth_hz=bandwidth_hz,
+                             sensor_noise_rel=sensor_noise_rel, effort_limit_rel=effort_limit_rel,
+                             force_disturbance_rel=force_disturbance_rel, dec=dec)
+    _mu_pair(rig, dec.model, spec, pair)
+
+
+@register_generic("mu", check=mu_check)
 def generic_mu(rig, *, gamma_relax: tuple = (1.0, 2.0), transmissibility_bound: float = 2.0,
                bandwidth_hz: float | None = None, sensor_noise_rel: float = 1e-3, effort_limit_rel: float = 5.0,
                force_disturbance_rel: float | None = 0.1, normal_sigmas: float = 3.0, pair: tuple | None = None,
@@ -1275,11 +1369,7 @@ def generic_mu(rig, *, gamma_relax: tuple = (1.0, 2.0), transmissibility_bound: 
     from avis_design.margins import rig_loop_margins
     from avis_design.robust import montecarlo as mc
 
-    ranges = spread_ranges(rig, normal_sigmas)
-    if not ranges:
-        raise DesignNotApplicable(f"rig '{rig.id}' gives no parameter a spread: mu needs the uncertainty; add "
-                                  "'spread = \"uniform:LO:HI\"' (with spread_source) to the rig file's uncertain "
-                                  "parameters, or use 'hinf'")
+    ranges = _mu_ranges(rig, normal_sigmas)
     relax = tuple(float(g) for g in (gamma_relax if isinstance(gamma_relax, (tuple, list)) else (gamma_relax,)))
     if not relax or any(not g >= 1 for g in relax):
         raise ValueError(f"mu: gamma_relax must be factors >= 1, got {gamma_relax!r}")
@@ -1287,23 +1377,14 @@ def generic_mu(rig, *, gamma_relax: tuple = (1.0, 2.0), transmissibility_bound: 
         raise ValueError(f"mu: n_samples must be >= 1 and n_omega >= 10, got {n_samples!r}, {n_omega!r}")
     dec = declared(rig, actuators, sensors)
     model = dec.model
-    if not model.floor_inputs:
-        raise DesignNotApplicable(f"rig '{rig.id}' has no floor inputs: the mu design bounds the transmissibility")
+    _mu_needs_floor(rig, dec)
     best, tried = None, []
     for g in relax:
         spec = generic_hinf_spec(rig, transmissibility_bound=transmissibility_bound, bandwidth_hz=bandwidth_hz,
                                  sensor_noise_rel=sensor_noise_rel, effort_limit_rel=effort_limit_rel,
                                  force_disturbance_rel=force_disturbance_rel, gamma_relax=g, dec=dec)
         spec = dataclasses.replace(spec, margins=False)
-        if pair is None:  # the first axis the H-infinity design weights
-            pair = next((pq for pq in spec.pairs if pq[1] in spec.payload), None)
-            if pair is None:
-                usable = [(f, c) for f in model.floor_inputs for c in spec.payload]
-                raise DesignNotApplicable(
-                    f"rig '{rig.id}': no transmissibility pair (floor input, coordinate) ends on a coordinate the "
-                    f"H-infinity design weights ({list(spec.payload)}; pairs found: {list(spec.pairs)}); give "
-                    f"pair=(floor input, coordinate), e.g. one of {usable}")
-        pair = tuple(pair)
+        pair = _mu_pair(rig, model, spec, pair)
         with _synthesis_context(rig):
             res = hinf_design(rig, model, spec, kind="mu")
         try:

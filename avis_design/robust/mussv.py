@@ -175,10 +175,7 @@ def _coerce(M, omega):
     except ImportError:  # pragma: no cover
         ct = None
     if ct is not None and isinstance(M, ct.FrequencyResponseData):
-        data = getattr(M, "frdata", None)
-        if data is None:  # pragma: no cover - older python-control
-            data = M.fresp
-        data = _v.array(data, "M (frequency response data)", ndim=(1, 3), complex_ok=True)
+        data = _v.array(M.frdata, "M (frequency response data)", ndim=(1, 3), complex_ok=True)
         if data.ndim == 1:
             data = data.reshape(1, 1, -1)
         w = _omega(np.asarray(M.omega, dtype=float).ravel(), "M.omega")
@@ -189,7 +186,7 @@ def _coerce(M, omega):
         w = _omega(omega)
         Ms = _v.lti(M, "M", max_abs=_M_MAX)
         fr = ct.frequency_response(Ms, w)
-        data = np.asarray(fr.frdata if hasattr(fr, "frdata") else fr.fresp, dtype=complex)
+        data = np.asarray(fr.frdata, dtype=complex)
         data = data.reshape(Ms.noutputs, Ms.ninputs, -1)
         A = np.moveaxis(data, -1, 0).copy()
         if not np.all(np.isfinite(A)):
