@@ -5,7 +5,6 @@ loop it is bracketed by an exact mu of the 2 x 2 ``M`` computed here without mus
 
 import dataclasses
 import re
-from html.parser import HTMLParser
 
 import control
 import numpy as np
@@ -16,6 +15,7 @@ from avis_design import designs, report, rigs
 from avis_design.design_margins import design_margins, rig_io_disk_margin, rig_io_plant
 from avis_design.margins import disk_margin_io, disk_margins_loop_at_a_time, rig_loop_transfer
 from avis_design.validate import InputError
+from test_report import _Page  # the report page parser (tables by class)
 
 
 @pytest.fixture(scope="module")
@@ -130,37 +130,7 @@ def test_bad_inputs_name_the_argument(stage_pid):
         rig_io_plant(model, object())
 
 
-class _Tables(HTMLParser):
-    def __init__(self):
-        super().__init__()
-        self.tables, self._t, self._row, self._cell = {}, None, None, None
-
-    def handle_starttag(self, tag, attrs):
-        a = dict(attrs)
-        if tag == "table":
-            self._t = a.get("class") or ""
-            self.tables[self._t] = []
-        elif tag == "tr" and self._t is not None:
-            self._row = []
-        elif tag in ("td", "th") and self._row is not None:
-            self._cell = []
-
-    def handle_endtag(self, tag):
-        if tag in ("td", "th") and self._cell is not None:
-            self._row.append("".join(self._cell).strip())
-            self._cell = None
-        elif tag == "tr" and self._row is not None:
-            self.tables[self._t].append(self._row)
-            self._row = None
-        elif tag == "table":
-            self._t = None
-
-    def handle_data(self, data):
-        if self._cell is not None:
-            self._cell.append(data)
-
-
 def _table(html: str, cls: str) -> list[list[str]]:
-    p = _Tables()
+    p = _Page()
     p.feed(html)
     return p.tables[cls][1:]
