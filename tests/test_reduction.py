@@ -30,6 +30,9 @@ def ab13dd(sys):
     return slycot.ab13dd("C", "I", "N", "D", n, B.shape[1], C.shape[0], A, np.eye(n), B, C, D)[0]
 
 
+# python-control takes the square root of the Gramian product's eigenvalues as computed: the
+# tiniest come out slightly negative (NaN, with a RuntimeWarning); they are masked below
+@pytest.mark.filterwarnings("ignore:invalid value encountered in sqrt:RuntimeWarning")
 def test_hankel_singular_values_match_python_control(design):
     _, r = design
     hsv, n_unst = hankel_singular_values(r.K)
