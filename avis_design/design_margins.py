@@ -39,26 +39,20 @@ __all__ = ["DesignMargins", "rig_io_plant", "rig_io_disk_margin", "design_margin
 
 
 def rig_io_plant(model, controller) -> control.StateSpace | None:
-    """The plant ``controller`` sees on ``model`` (no floor input): inputs the actuators the
-    controller drives (its ``output_names``), outputs its input channels with the wiring's
+    """The plant ``controller`` sees on ``model`` (no floor input): the rig plant of
+    :func:`~avis_design.margins.rig_controller_plant` (inputs the actuators the controller
+    drives, its ``output_names``) with outputs its input channels with the wiring's
     sign (``+y`` for an input named ``y``, ``-y`` for ``e_y``), so that ``u = K y_c`` closes
     the loop and ``-K P`` is :func:`~avis_design.margins.rig_loop_transfer`.  None when the
     controller reads a signal the model does not output.  InputError for a ``model``
     without ``output_names``/``to_statespace``; ValueError naming the controller for a
     signal the wiring refuses."""
     from avis_design.closed_loop import controller_wiring
+    from avis_design.margins import rig_controller_plant
 
-    if not (callable(getattr(model, "output_names", None)) and callable(getattr(model, "to_statespace", None))):
-        raise _v.InputError(f"model: must be a MechanicalModel (output_names, to_statespace), got "
-                            f"{type(model).__name__}", "model")
-    if getattr(controller, "sys", None) is None or getattr(controller, "input_names", None) is None:
-        raise _v.InputError(f"controller: must be a Controller (sys, input_names, output_names), got "
-                            f"{type(controller).__name__}", "controller")
-    known = set(model.output_names())
-    names = [n[2:] if n.startswith("e_") else n for n in controller.input_names]
-    if not all(n in known for n in names):
+    plant = rig_controller_plant(model, controller)
+    if plant is None:
         return None
-    plant = model.to_statespace(outputs=list(dict.fromkeys(names)), floor=None, inputs=controller.output_names)
     rows = list(plant.output_labels)
     E = np.zeros((len(controller.input_names), len(rows)))
     for i, (y, sign) in enumerate(controller_wiring(plant, controller)):

@@ -142,7 +142,7 @@ __all__ = ["ClassicalMargins", "DiskMargin", "classical_margins", "classical_mar
            "disk_margin", "disk_margins_loop_at_a_time",
            "disk_margin_unstructured", "sigma_margins", "SigmaMargins", "loop_transfer", "loop_at_a_time",
            "sensitivity", "disk_gain_phase", "disk_margin_multiloop", "MultiloopDiskMargin",
-           "LoopMargins", "rig_loop_margins", "rig_loop_transfer", "wired_loop_transfer",
+           "LoopMargins", "rig_loop_margins", "rig_loop_transfer", "rig_controller_plant", "wired_loop_transfer",
            "closed_loop_stability", "STABILITY_RTOL", "MarginComputationError",
            "io_loop_transfer", "disk_margin_io", "IODiskMargin"]
 
@@ -966,12 +966,12 @@ def _check_controller(c, name: str) -> None:
                             f"{len(ins)} inputs", name)
 
 
-def rig_loop_transfer(model, controller) -> control.StateSpace | None:
-    """Loop of ``controller`` on ``model`` (no floor input) broken at the actuators,
-    negative-feedback convention (``L = -K P``, :func:`wired_loop_transfer`); None for a pure
-    feedforward controller (no input is measured on the plant).  A controller input ``e_<y>``
-    (tracking error) sees ``-y`` at zero reference.  InputError for a ``model`` without
-    ``output_names``/``to_statespace`` or a malformed ``controller``."""
+def rig_controller_plant(model, controller) -> control.StateSpace | None:
+    """``model`` (no floor input) from the actuators ``controller`` drives (its
+    ``output_names``) to the signals it measures (its input names, ``e_<y>`` read as ``y``,
+    each once); None for a pure feedforward controller (an input the model does not
+    output).  InputError for a ``model`` without ``output_names``/``to_statespace`` or a
+    malformed ``controller``."""
     if not (callable(getattr(model, "output_names", None)) and callable(getattr(model, "to_statespace", None))):
         raise _v.InputError(f"model: must be a MechanicalModel (output_names, to_statespace), got "
                             f"{type(model).__name__}", "model")
@@ -980,8 +980,17 @@ def rig_loop_transfer(model, controller) -> control.StateSpace | None:
     names = [n[2:] if n.startswith("e_") else n for n in controller.input_names]
     if not all(n in known for n in names):
         return None
-    plant = model.to_statespace(outputs=list(dict.fromkeys(names)), floor=None, inputs=controller.output_names)
-    return wired_loop_transfer(plant, [controller])
+    return model.to_statespace(outputs=list(dict.fromkeys(names)), floor=None, inputs=controller.output_names)
+
+
+def rig_loop_transfer(model, controller) -> control.StateSpace | None:
+    """Loop of ``controller`` on ``model`` (no floor input) broken at the actuators,
+    negative-feedback convention (``L = -K P``, :func:`wired_loop_transfer`) on
+    :func:`rig_controller_plant`; None for a pure feedforward controller (no input is
+    measured on the plant).  A controller input ``e_<y>`` (tracking error) sees ``-y`` at
+    zero reference.  Errors as :func:`rig_controller_plant`."""
+    plant = rig_controller_plant(model, controller)
+    return None if plant is None else wired_loop_transfer(plant, [controller])
 
 
 def rig_loop_margins(model, controller) -> LoopMargins | None:
