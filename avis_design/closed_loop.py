@@ -159,8 +159,7 @@ class PoleSummary:
     def with_reference(self, passive: "PoleSummary", zeta_floor: float = ZETA_FLOOR) -> "PoleSummary":
         """A copy whose warnings also compare the damping with the ``passive`` poles, with the
         relative margin against them (class docstring)."""
-        out = dataclasses.replace(self, **_relative_margin(self, passive))
-        return dataclasses.replace(out, warnings=_warnings(out, passive, zeta_floor))
+        return _referenced(self, passive, zeta_floor)
 
 
 def _eig_tolerance(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -214,7 +213,12 @@ def pole_summary(sys, *, passive: PoleSummary | None = None, zeta_floor: float =
         verdict = "stable"
     margin = float(-np.max(s.real)) if s.size else np.inf
     out = PoleSummary(s, w / (2 * np.pi), zeta, verdict == "stable", margin, verdict, tol)
-    out = dataclasses.replace(out, **_relative_margin(out, passive))
+    return _referenced(out, passive, zeta_floor)
+
+
+def _referenced(ps: PoleSummary, passive: PoleSummary | None, zeta_floor: float) -> PoleSummary:
+    """``ps`` with its relative margin against ``passive`` and its warnings (None: no reference)."""
+    out = dataclasses.replace(ps, **_relative_margin(ps, passive))
     return dataclasses.replace(out, warnings=_warnings(out, passive, zeta_floor))
 
 
