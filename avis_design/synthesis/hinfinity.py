@@ -709,12 +709,7 @@ def _x_side(N: _Normalised, pre: _GammaFree, R):
     Ax = N.A - pre.B @ _gesv(R, pre.D1dotT_C1)
     Hx = _hamiltonian(Ax, -pre.B @ _gesv(R, pre.BT),
                       -pre.C1T @ (pre.Ip1 - pre.D1dot @ _gesv(R, pre.D1dotT)) @ N.C1)
-    out = _ric_core(Hx, 1e-9, 1e-12)
-    if out is None:
-        return "X Hamiltonian has imaginary-axis eigenvalues or no graph subspace"
-    if not _psd(out[0]):
-        return "X_inf is not positive semidefinite"
-    return out
+    return _psd_solution(Hx, "X")
 
 
 def _y_side(N: _Normalised, pre: _GammaFree, Rt):
@@ -722,11 +717,17 @@ def _y_side(N: _Normalised, pre: _GammaFree, Rt):
     Ay = pre.AT - pre.CT @ _gesv(Rt, pre.Ddot1_B1T)
     Hy = _hamiltonian(Ay, -pre.CT @ _gesv(Rt, pre.C),
                       -N.B1 @ (pre.Im1 - pre.Ddot1T @ _gesv(Rt, pre.Ddot1)) @ pre.B1T)
-    out = _ric_core(Hy, 1e-9, 1e-12)
+    return _psd_solution(Hy, "Y")
+
+
+def _psd_solution(H, name: str):
+    """``(X, rcond)``, the stabilising solution of Hamiltonian ``H`` if it is positive
+    semidefinite, else the reason (a string naming ``name``'s Hamiltonian or solution)."""
+    out = _ric_core(H, 1e-9, 1e-12)
     if out is None:
-        return "Y Hamiltonian has imaginary-axis eigenvalues or no graph subspace"
+        return f"{name} Hamiltonian has imaginary-axis eigenvalues or no graph subspace"
     if not _psd(out[0]):
-        return "Y_inf is not positive semidefinite"
+        return f"{name}_inf is not positive semidefinite"
     return out
 
 
