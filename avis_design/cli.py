@@ -190,8 +190,10 @@ def rigs_cmd() -> None:
 
 
 def _echo_designs(rig, kinds) -> None:
-    from avis_design import designs
+    from avis_design import designs, rigs
 
+    if isinstance(rig, str):  # loaded once for every kind's applicability check
+        rig = rigs.load(rig)
     for kind in kinds:
         source = designs.design_source(rig, kind)
         tag = "[generic] " if source == "generic" else ""
