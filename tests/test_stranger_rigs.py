@@ -485,21 +485,13 @@ def test_non_positive_definite_inertia_is_refused(tmp_path):
         rigs.load(f).derive("newton")
 
 
-def test_actuator_along_a_constrained_axis_is_refused(tmp_path):
-    f = _variant(tmp_path, MICROSCOPE, ('name = "utx"\nbody = "table"\nreacts_on = "base"\nat = [0, 0, "z_t - h_t"]\n'
-                                        'direction = [1, 0, 0]',
-                                        'name = "utx"\nbody = "table"\nreacts_on = "base"\nat = [0, 0, "z_t - h_t"]\n'
-                                        'direction = [0, 1, 0]'))
-    with pytest.raises(RigError, match=r"actuators\.utx"):
-        rigs.load(f).derive("newton")
-
-
-def test_sensor_along_a_constrained_axis_is_refused(tmp_path):
-    f = _variant(tmp_path, MICROSCOPE, ('name = "atx"\nkind = "acceleration"\nbody = "table"\nat = [0, 0, "z_t"]\n'
-                                        'direction = [1, 0, 0]',
-                                        'name = "atx"\nkind = "acceleration"\nbody = "table"\nat = [0, 0, "z_t"]\n'
-                                        'direction = [0, 1, 0]'))
-    with pytest.raises(RigError, match=r"sensors\.atx"):
+@pytest.mark.parametrize("entry, field", [
+    ('name = "utx"\nbody = "table"\nreacts_on = "base"\nat = [0, 0, "z_t - h_t"]\n', r"actuators\.utx"),
+    ('name = "atx"\nkind = "acceleration"\nbody = "table"\nat = [0, 0, "z_t"]\n', r"sensors\.atx"),
+])
+def test_actuator_or_sensor_along_a_constrained_axis_is_refused(tmp_path, entry, field):
+    f = _variant(tmp_path, MICROSCOPE, (entry + "direction = [1, 0, 0]", entry + "direction = [0, 1, 0]"))
+    with pytest.raises(RigError, match=field):
         rigs.load(f).derive("newton")
 
 
